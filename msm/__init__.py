@@ -1,0 +1,44 @@
+"""msm: fruit shapes to multi-sphere models to DEM drop simulations, replayed in Rerun.
+
+``import msm`` is cheap: it imports no numba, rerun or cv2, and compiles
+nothing.  Names are loaded on first use.
+"""
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "MultiSphere": ("msm.body", "MultiSphere"),
+    "MassProperties": ("msm.massprops", "MassProperties"),
+    "Material": ("msm.materials", "Material"),
+    "materials": ("msm.materials", None),
+    "Shape": ("msm.shape", "Shape"),
+    "DropResult": ("msm.dem.results", "DropResult"),
+    "Impact": ("msm.dem.results", "Impact"),
+    "drop": ("msm.dem.drop", "drop"),
+    "fit": ("msm.fitting", "fit"),
+    "FitReport": ("msm.fitting", "FitReport"),
+    "Scene": ("msm.dem.scene", "Scene"),
+    "Trajectory": ("msm.dem.scene", "Trajectory"),
+    "replay": ("msm.replay", None),
+    "quaternion": ("msm.quaternion", None),
+}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name):
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'msm' has no attribute {name!r}") from None
+    mod = importlib.import_module(module)
+    value = mod if attr is None else getattr(mod, attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__

@@ -1,0 +1,5 @@
+import sys
+
+from msm.cli import main
+
+sys.exit(main())

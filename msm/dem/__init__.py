@@ -1,0 +1,1 @@
+"""The multi-sphere DEM: contact laws, kernels, time step, drops and scenes."""

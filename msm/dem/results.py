@@ -1,0 +1,167 @@
+"""What a run returns: ``DropResult`` and its per-impact ``Impact`` summaries.
+
+Plain, saveable data (numpy arrays and floats).  Frames are recorded at the
+recording stride, independent of the integration time step.  World frame:
+z up, the plane through the origin unless ``surface_point`` says otherwise.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Impact", "DropResult"]
+
+
+@dataclass
+class Impact:
+    """One impact (one contact episode of the body with the surface).
+
+    Units: N, s, m, m/s, J, m^3; ``impact_point_body`` is in the body frame (m).
+    """
+
+    index: int
+    t_start: float
+    t_end: float
+    peak_normal_force: float
+    contact_time: float
+    max_deformation: float
+    impact_speed: float
+    rebound_speed: float
+    restitution: float
+    absorbed_energy: float
+    impact_point_body: list
+    peak_tangential_force: float = 0.0
+    bruise_volume: float | None = None
+
+
+_SERIES = ("time", "position", "orientation", "velocity", "angular_velocity", "normal_force",
+           "tangential_force", "deformation", "kinetic_energy", "elastic_energy",
+           "dissipated_energy", "potential_energy")
+_CONTACTS = ("contact_offsets", "contact_sphere", "contact_point", "contact_force")
+
+
+@dataclass
+class DropResult:
+    """The time series and impact summaries of one body dropped on a surface.
+
+    Series (``n`` recorded frames, at ``record_every`` seconds):
+
+    ========================  =========  =====  ====================================
+    name                      shape      unit   meaning
+    ========================  =========  =====  ====================================
+    time                      (n,)       s
+    position                  (n, 3)     m      centre of mass, world
+    orientation               (n, 4)            quaternion (x, y, z, w), body -> world
+    velocity                  (n, 3)     m/s    world
+    angular_velocity          (n, 3)     rad/s  world
+    normal_force              (n,)       N      total normal contact force on the body
+    tangential_force          (n,)       N      magnitude of the total tangential force
+    deformation               (n,)       m      deepest sub-sphere overlap
+    kinetic_energy            (n,)       J      translational + rotational
+    elastic_energy            (n,)       J      stored in the contact springs
+    dissipated_energy         (n,)       J      cumulative (damping + friction)
+    potential_energy          (n,)       J      m g z, relative to the start
+    ========================  =========  =====  ====================================
+
+    Optional per-sub-sphere contacts (ragged, CSR layout): frame ``i`` owns
+    rows ``contact_offsets[i]:contact_offsets[i+1]`` of ``contact_sphere``
+    (sub-sphere index), ``contact_point`` (world, m) and ``contact_force``
+    (world, N, force on the body).
+    """
+
+    body: object  # msm.MultiSphere
+    time: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    normal_force: np.ndarray
+    tangential_force: np.ndarray
+    deformation: np.ndarray
+    kinetic_energy: np.ndarray
+    elastic_energy: np.ndarray
+    dissipated_energy: np.ndarray
+    potential_energy: np.ndarray
+    impacts: list = field(default_factory=list)
+    contact_offsets: np.ndarray | None = None
+    contact_sphere: np.ndarray | None = None
+    contact_point: np.ndarray | None = None
+    contact_force: np.ndarray | None = None
+    surface_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    surface_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    params: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.time.shape[0])
+
+    @property
+    def first(self) -> Impact | None:
+        return self.impacts[0] if self.impacts else None
+
+    def summary_rows(self) -> list[dict]:
+        return [asdict(i) for i in self.impacts]
+
+    def summary(self) -> str:
+        """A human-readable table of the impacts."""
+        p = self.params
+        head = (f"{self.body.name}: {self.body.n} spheres, {self.body.mass * 1e3:.1f} g, "
+                f"{p.get('material', '?')} on {p.get('surface', '?')}, "
+                f"drop {p.get('height', float('nan')) * 100:.1f} cm, contact law {p.get('contact', '?')}, "
+                f"dt {p.get('dt', float('nan')) * 1e6:.3g} us")
+        lines = [head,
+                 " #   t (ms)  peak F (N)  contact (ms)  deform (mm)  v in (m/s)  v out (m/s)"
+                 "      e   absorbed (mJ)  bruise (mm^3)"]
+        for i in self.impacts:
+            bruise = "-" if i.bruise_volume is None else f"{i.bruise_volume * 1e9:.1f}"
+            lines.append(f"{i.index:2d} {i.t_start * 1e3:8.2f} {i.peak_normal_force:11.2f} "
+                         f"{i.contact_time * 1e3:13.3f} {i.max_deformation * 1e3:12.3f} "
+                         f"{i.impact_speed:11.3f} {i.rebound_speed:12.3f} {i.restitution:6.3f} "
+                         f"{i.absorbed_energy * 1e3:15.2f} {bruise:>14}")
+        if not self.impacts:
+            lines.append(" (no impact)")
+        return "\n".join(lines)
+
+    # -------------------------------------------------------------- saving
+    def to_dict(self, *, series: bool = True) -> dict:
+        out = {"format": "msm.drop_result", "version": 1,
+               "units": {"time": "s", "length": "m", "force": "N", "energy": "J",
+                         "speed": "m/s", "bruise_volume": "m^3"},
+               "body": self.body.to_dict(),
+               "params": self.params,
+               "impacts": self.summary_rows(),
+               "surface_point": np.asarray(self.surface_point).tolist(),
+               "surface_normal": np.asarray(self.surface_normal).tolist()}
+        if series:
+            out["series"] = {k: np.asarray(getattr(self, k)).tolist() for k in _SERIES}
+            if self.contact_offsets is not None:
+                out["contacts"] = {k: np.asarray(getattr(self, k)).tolist() for k in _CONTACTS}
+        return out
+
+    def to_json(self, path, *, series: bool = True) -> Path:
+        """Write the result as JSON (written to a temporary file, then moved)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(series=series), indent=1, default=float))
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DropResult":
+        from ..body import MultiSphere
+
+        kw = {k: np.asarray(v) for k, v in d.get("series", {}).items()}
+        for k, v in d.get("contacts", {}).items():
+            kw[k] = np.asarray(v)
+        names = {f.name for f in fields(Impact)}
+        impacts = [Impact(**{k: v for k, v in i.items() if k in names}) for i in d["impacts"]]
+        return cls(body=MultiSphere.from_dict(d["body"]), impacts=impacts, params=d.get("params", {}),
+                   surface_point=np.asarray(d["surface_point"]),
+                   surface_normal=np.asarray(d["surface_normal"]), **kw)
+
+    @classmethod
+    def from_json(cls, path) -> "DropResult":
+        return cls.from_dict(json.loads(Path(path).read_text()))

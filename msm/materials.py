@@ -1,0 +1,161 @@
+"""Materials and material pairs.
+
+A :class:`Material` holds the elastic constants and the contact
+coefficients of one substance; :func:`pair` combines two into what a
+contact law needs (effective modulus, restitution and friction of the
+pair).  ``"rigid"`` is an infinitely stiff surface.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+__all__ = ["Material", "Pair", "LIBRARY", "get", "pair"]
+
+
+@dataclass(frozen=True)
+class Material:
+    """One material.
+
+    Parameters
+    ----------
+    name : str
+    youngs_modulus : float, Pa (``math.inf`` for a rigid surface)
+    poisson_ratio : float
+    density : float, kg/m^3
+    restitution : float in [0, 1], normal coefficient of restitution against a rigid plate
+    friction : float, sliding (Coulomb) friction coefficient
+    rolling_friction : float, optional rolling resistance coefficient (dimensionless)
+    bruise_susceptibility : float, m^3/J, optional (bruise volume per absorbed energy)
+    source : str, where the numbers come from
+    """
+
+    name: str
+    youngs_modulus: float
+    poisson_ratio: float
+    density: float
+    restitution: float = 0.5
+    friction: float = 0.5
+    rolling_friction: float = 0.0
+    bruise_susceptibility: float | None = None
+    source: str = ""
+
+    def __post_init__(self):
+        if not (self.youngs_modulus > 0):
+            raise ValueError(f"material {self.name!r}: Young's modulus must be positive, "
+                             f"got {self.youngs_modulus!r} Pa")
+        if not (-1.0 < self.poisson_ratio < 0.5):
+            raise ValueError(f"material {self.name!r}: Poisson's ratio must lie in (-1, 0.5), "
+                             f"got {self.poisson_ratio!r}")
+        if not (self.density > 0):
+            raise ValueError(f"material {self.name!r}: density must be positive, got {self.density!r}")
+        if not (0.0 <= self.restitution <= 1.0):
+            raise ValueError(f"material {self.name!r}: restitution must lie in [0, 1], "
+                             f"got {self.restitution!r}")
+        if not (self.friction >= 0.0 and self.rolling_friction >= 0.0):
+            raise ValueError(f"material {self.name!r}: friction coefficients must be >= 0")
+        if self.bruise_susceptibility is not None and not (self.bruise_susceptibility >= 0):
+            raise ValueError(f"material {self.name!r}: bruise susceptibility must be >= 0 m^3/J")
+
+    @property
+    def compliance(self) -> float:
+        """(1 - nu^2) / E, 1/Pa; zero for a rigid material."""
+        return (1.0 - self.poisson_ratio ** 2) / self.youngs_modulus
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+    def with_(self, **changes) -> "Material":
+        """A copy with some fields changed (``apple.with_(restitution=0.5)``)."""
+        return replace(self, **changes)
+
+
+LIBRARY: dict[str, Material] = {m.name: m for m in [
+    Material("apple", 4.66e6, 0.31, 801.0, restitution=0.6, friction=0.35,
+             bruise_susceptibility=3.0e-6,
+             source="E, nu, density, friction: the founding paper (Mohsenin 1986 data); "
+                    "restitution 0.6 chosen inside the 0.4-0.7 the paper gives "
+                    "(apple-apple 0.65, apple-foam 0.47-0.61 in the 'Luli' calibration, "
+                    "doi:10.7671/j.issn.1001-411X.202403013); bruise susceptibility 3 cm^3/J "
+                    "(Stropek & Golacki 2020, pears on a rigid plate; apples 1-7 cm^3/J)"),
+    Material("rubber_adrub", 3.0e6, 0.31, 1043.84, restitution=0.62, friction=0.5,
+             source="Lichtensteiger et al. (1988) ADRUB balls via the founding paper, Table 1; "
+                    "density from the 190.7 g, 7.04 cm ball"),
+    Material("steel", 210e9, 0.3, 7850.0, restitution=1.0, friction=0.3,
+             source="structural steel handbook values"),
+    Material("wood", 11e9, 0.3, 600.0, restitution=1.0, friction=0.4,
+             source="Wood Handbook (USDA FPL 2010), oak/pine along the grain, ~11 GPa"),
+    Material("foam_pad", 2.4e6, 0.1, 100.0, restitution=0.47, friction=0.61,
+             source="closed-cell polyethylene foam, 100 kg/m^3: E from Gibson & Ashby, Cellular "
+                    "Solids (1997), E/E_s = (rho/rho_s)^2 with LDPE E_s 0.2 GPa, rho_s 920; "
+                    "apple-foam restitution 0.47 and friction 0.61 (high-density foam, 'Luli' "
+                    "calibration). Treated as a half-space: a thin pad bottoms out sooner"),
+    Material("rubber_pad", 5.0e6, 0.45, 1200.0, restitution=0.7, friction=0.8,
+             source="soft natural-rubber sheet, typical catalogue values (E 2-10 MPa)"),
+    Material("rigid", math.inf, 0.0, 1e30, restitution=1.0, friction=0.5,
+             source="an infinitely stiff plane"),
+]}
+
+
+def get(material) -> Material:
+    """A :class:`Material` from a library name or a Material."""
+    if isinstance(material, Material):
+        return material
+    if isinstance(material, str):
+        try:
+            return LIBRARY[material]
+        except KeyError:
+            raise ValueError(f"unknown material {material!r}; known: {', '.join(sorted(LIBRARY))}, "
+                             "or pass msm.Material(...)") from None
+    raise TypeError(f"material must be a name or msm.Material, got {type(material).__name__}")
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Contact coefficients of two materials in contact.
+
+    ``effective_modulus`` E* = 1 / ((1 - nu1^2)/E1 + (1 - nu2^2)/E2) and
+    ``effective_shear_modulus`` G* = 1 / ((2 - nu1)/G1 + (2 - nu2)/G2)
+    (Mindlin).  A material's restitution and friction are its values against
+    a rigid plate; the pair's, unless overridden, are the compliance-weighted
+    means of the two materials' values: the body that deforms dissipates, so
+    an apple on steel keeps the apple's numbers and two equal materials keep
+    theirs.
+    """
+
+    a: Material
+    b: Material
+    effective_modulus: float
+    effective_shear_modulus: float
+    restitution: float
+    friction: float
+    rolling_friction: float = field(default=0.0)
+
+
+def _shear_term(m: Material) -> float:
+    if math.isinf(m.youngs_modulus):
+        return 0.0
+    return (2.0 - m.poisson_ratio) / m.shear_modulus
+
+
+def pair(a, b, *, restitution=None, friction=None, rolling_friction=None) -> Pair:
+    """Combine two materials (names or :class:`Material`) into a :class:`Pair`."""
+    a, b = get(a), get(b)
+    ca, cb = a.compliance, b.compliance
+    if ca + cb == 0.0:
+        raise ValueError(f"{a.name!r} against {b.name!r}: two rigid materials have no finite "
+                         "contact stiffness; give one of them a finite Young's modulus")
+    E = 1.0 / (ca + cb)
+    G = 1.0 / (_shear_term(a) + _shear_term(b))
+    if restitution is None:
+        restitution = (ca * a.restitution + cb * b.restitution) / (ca + cb)
+    if friction is None:
+        friction = (ca * a.friction + cb * b.friction) / (ca + cb)
+    if rolling_friction is None:
+        rolling_friction = max(a.rolling_friction, b.rolling_friction)
+    if not (0.0 <= restitution <= 1.0):
+        raise ValueError(f"pair restitution must lie in [0, 1], got {restitution!r}")
+    if friction < 0:
+        raise ValueError(f"pair friction must be >= 0, got {friction!r}")
+    return Pair(a, b, E, G, float(restitution), float(friction), float(rolling_friction))

@@ -1,0 +1,132 @@
+"""``Shape``: the one solid that fitting takes.
+
+Two sources become a Shape: a closed triangle mesh (trimesh) and a grid
+solid (occupancy or signed distance on a regular grid with an origin and a
+pitch), which is what ``shape_capture`` produces from images.  Lengths are
+metres when ``units == "m"``; a shape captured without any scale reference
+has ``units == "unitless"`` (lengths in arbitrary units) and every result
+derived from it says so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Shape"]
+
+
+@dataclass
+class Shape:
+    """A solid body shape.
+
+    Exactly one of ``mesh`` or ``grid`` is the primary representation.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh or None
+        Watertight triangle mesh, vertices in ``units``.
+    grid : (nx, ny, nz) bool or float ndarray or None
+        Occupancy (True inside) or signed distance (negative inside, in ``units``).
+    grid_kind : "occupancy" or "sdf"
+    origin : (3,) float
+        Centre of voxel (0, 0, 0), in ``units``.
+    pitch : float
+        Voxel edge length, in ``units``.
+    units : "m" or "unitless"
+    source : str
+        Where the shape came from (a file name, "images", ...).
+    metadata : dict
+        Free-form provenance (scale method, warnings, ...).
+    """
+
+    mesh: object = None
+    grid: np.ndarray | None = None
+    grid_kind: str = "occupancy"
+    origin: np.ndarray | None = None
+    pitch: float | None = None
+    units: str = "m"
+    source: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if (self.mesh is None) == (self.grid is None):
+            raise ValueError("a Shape needs exactly one of a mesh or a grid")
+        if self.units not in ("m", "unitless"):
+            raise ValueError(f"units must be 'm' or 'unitless', got {self.units!r}")
+        if self.grid is not None:
+            g = np.asarray(self.grid)
+            if g.ndim != 3:
+                raise ValueError(f"grid must be 3-D, got shape {g.shape}")
+            if self.grid_kind not in ("occupancy", "sdf"):
+                raise ValueError(f"grid_kind must be 'occupancy' or 'sdf', got {self.grid_kind!r}")
+            if self.pitch is None or not (self.pitch > 0):
+                raise ValueError(f"grid pitch must be positive, got {self.pitch!r}")
+            self.origin = np.zeros(3) if self.origin is None else np.asarray(self.origin, float).reshape(3)
+            self.grid = g.astype(bool) if self.grid_kind == "occupancy" else g.astype(float)
+            if not self.occupancy.any():
+                raise ValueError("grid solid is empty: no voxel is inside")
+
+    # ------------------------------------------------------------ builders
+    @classmethod
+    def from_grid(cls, values, *, origin=(0.0, 0.0, 0.0), pitch: float, kind: str = "occupancy",
+                  units: str = "m", source: str = "grid", metadata=None) -> "Shape":
+        """A grid solid: ``values[i, j, k]`` sits at ``origin + pitch * (i, j, k)``."""
+        return cls(grid=np.asarray(values), grid_kind=kind, origin=origin, pitch=float(pitch),
+                   units=units, source=source, metadata=dict(metadata or {}))
+
+    @classmethod
+    def from_trimesh(cls, mesh, *, units: str = "m", source: str = "mesh", metadata=None) -> "Shape":
+        return cls(mesh=mesh, units=units, source=source, metadata=dict(metadata or {}))
+
+    # ------------------------------------------------------------ queries
+    @property
+    def occupancy(self) -> np.ndarray:
+        if self.grid is None:
+            raise AttributeError("a mesh shape has no grid; use voxelize(pitch)")
+        return self.grid if self.grid_kind == "occupancy" else self.grid < 0
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float: lower and upper corners, in ``units``."""
+        if self.mesh is not None:
+            return np.asarray(self.mesh.bounds, float)
+        idx = np.argwhere(self.occupancy)
+        lo = self.origin + self.pitch * (idx.min(axis=0) - 0.5)
+        hi = self.origin + self.pitch * (idx.max(axis=0) + 0.5)
+        return np.stack([lo, hi])
+
+    @property
+    def volume(self) -> float:
+        if self.mesh is not None:
+            return float(self.mesh.volume)
+        return float(self.occupancy.sum()) * self.pitch ** 3
+
+    def to_mesh(self):
+        """A watertight triangle mesh (marching cubes for a grid)."""
+        import trimesh
+
+        if self.mesh is not None:
+            return self.mesh
+        from skimage.measure import marching_cubes
+
+        if self.grid_kind == "sdf":
+            vol, level = np.pad(self.grid, 1, constant_values=np.abs(self.grid).max() + self.pitch), 0.0
+        else:
+            vol, level = np.pad(self.occupancy.astype(float), 1), 0.5
+        verts, faces, _, _ = marching_cubes(vol, level=level, spacing=(self.pitch,) * 3)
+        verts = verts + self.origin - self.pitch
+        mesh = trimesh.Trimesh(verts, faces[:, ::-1] if self.grid_kind == "occupancy" else faces,
+                               process=True)
+        if mesh.volume < 0:
+            mesh.invert()
+        return mesh
+
+    def save_mesh(self, path) -> Path:
+        """Export the solid as a mesh file (PLY, STL, OBJ, GLB by extension)."""
+        path = Path(path)
+        tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+        self.to_mesh().export(tmp)
+        tmp.replace(path)
+        return path
