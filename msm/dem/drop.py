@@ -1,0 +1,296 @@
+"""``msm.drop``: one multi-sphere body dropped onto a horizontal plane.
+
+The world frame has z up and the plane z = 0; the body starts at rest
+(unless ``velocity`` is given) with its lowest point ``height`` above the
+plane, and runs until it rests (or for ``duration``).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from .. import materials as _materials
+from .. import quaternion as _quat
+from ..body import MultiSphere
+from . import contact as _contact
+from . import engine as _engine
+from .results import DropResult, Impact
+from .state import contact_params, flatten_bodies, min_effective_mass
+from .timestep import step_limits
+
+__all__ = ["drop", "SimulationError", "prepare_drop"]
+
+G = 9.81
+CHUNK_SECONDS = 0.02
+REST_WINDOW = 0.02          # s the body must stay quiet to count as resting
+MAX_OVERLAP_FRACTION = 0.5  # an overlap beyond half a sub-sphere radius stops the run
+
+
+class SimulationError(RuntimeError):
+    """The integration failed (blow-up); the message says why and what to change."""
+
+
+def _surface_material(surface):
+    if isinstance(surface, str) and surface == "rigid":
+        return _materials.LIBRARY["rigid"]
+    return _materials.get(surface)
+
+
+def _initial_velocity(velocity):
+    if velocity is None:
+        return np.zeros(3)
+    v = np.asarray(velocity, float)
+    if v.ndim == 0:
+        return np.array([0.0, 0.0, -abs(float(v))])
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError("velocity must be a speed (m/s, downwards) or a finite 3-vector")
+    return v
+
+
+def prepare_drop(body, height, *, surface="steel", material="apple", orientation=None,
+                 contact="hertz_tsuji", dt=None, seed=None, velocity=None, angular_velocity=None,
+                 gravity=G, restitution=None, friction=None, allow_unstable_dt=False):
+    """Validate the inputs and build the kernel state; returns a dict (see :func:`drop`)."""
+    if not isinstance(body, MultiSphere):
+        raise TypeError(f"body must be an msm.MultiSphere, got {type(body).__name__}; "
+                        "build one with msm.MultiSphere(...), MultiSphere.sphere(r, mass=...) or msm.fit")
+    if not (np.isfinite(height) and height >= 0):
+        raise ValueError(f"height must be a finite distance >= 0 (m), got {height!r}")
+    if not (np.isfinite(gravity) and gravity >= 0):
+        raise ValueError(f"gravity must be >= 0 (m/s^2), got {gravity!r}")
+    law = _contact.law_code(contact)
+    mat = _materials.get(material)
+    surf = _surface_material(surface)
+    pr = _materials.pair(mat, surf, restitution=restitution, friction=friction)
+    zeta = _contact.damping_ratio(contact, pr.restitution)
+    q0 = _quat.as_quaternion(orientation, seed=seed)
+    R0 = _quat.to_matrix(q0)
+    lowest = body.lowest_point(R0)            # depth of the lowest point below the centre of mass
+    pos0 = np.array([0.0, 0.0, height + lowest])
+    v0 = _initial_velocity(velocity)
+    w0 = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, float).reshape(3)
+    speed = math.sqrt(max(-v0[2], 0.0) ** 2 + 2.0 * gravity * height) + np.linalg.norm(v0[:2])
+    meff = min_effective_mass(body)
+    k_lin = None
+    if law == 3:  # equal undamped contact time to Hertz at the expected impact speed
+        _, _, tc = _contact.hertz_peak(body.mass, max(speed, 0.05), pr.effective_modulus,
+                                       float(body.radii.max()))
+        k_lin = body.mass * (math.pi / tc) ** 2
+    lim = step_limits(meff_min=meff, radii=np.unique(body.radii), E_star=pr.effective_modulus,
+                      G_star=pr.effective_shear_modulus if pr.friction > 0 else 0.0, zeta=zeta,
+                      speed=speed, density=mat.density, shear_modulus=mat.shear_modulus,
+                      poisson=mat.poisson_ratio, law=contact, k_linear=k_lin)
+    if dt is None:
+        dt = lim.automatic
+    elif not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive time step (s), got {dt!r}")
+    elif dt > lim.critical and not allow_unstable_dt:
+        raise ValueError(
+            f"time step dt = {dt:.3g} s exceeds the stable limit {lim.critical:.3g} s of this contact "
+            f"(Hertz contact time {lim.contact_time:.3g} s); use dt <= {lim.critical:.3g} s, or dt=None "
+            f"for the automatic {lim.automatic:.3g} s (pass allow_unstable_dt=True to run anyway)")
+    state = flatten_bodies([body], [pos0], [q0], [v0], [w0], n_planes=1)
+    state["params"] = contact_params([[pr]], [[zeta]], None if k_lin is None else [[k_lin]])
+    state["pl_point"] = np.zeros((1, 3))
+    state["pl_normal"] = np.array([[0.0, 0.0, 1.0]])
+    return {"state": state, "law": law, "dt": float(dt), "limits": lim, "pair": pr, "zeta": zeta,
+            "material": mat, "surface": surf, "gravity": np.array([0.0, 0.0, -gravity]),
+            "speed": speed, "q0": q0, "k_linear": k_lin}
+
+
+def drop(body, height, *, surface="steel", material="apple", orientation=None, contact="hertz_tsuji",
+         dt=None, duration=None, record_every=None, seed=None, velocity=None, angular_velocity=None,
+         gravity=G, restitution=None, friction=None, record_contacts=False, max_duration=5.0,
+         allow_unstable_dt=False, skip_far=True) -> DropResult:
+    """Drop a multi-sphere body onto a horizontal plane and simulate every bounce.
+
+    Parameters
+    ----------
+    body : msm.MultiSphere
+    height : float, m
+        Fall of the body's lowest point onto the plane z = 0.
+    surface : str or Material
+        A library material name (``"steel"``, ``"wood"``, ``"foam_pad"``...), a
+        Material, or ``"rigid"`` (infinitely stiff).
+    material : str or Material
+        The body's material (elastic constants, restitution, friction, bruising).
+        The body's own mass and inertia are used, not the material's density.
+    orientation : None, (4,) quaternion (x, y, z, w), (3,) Euler angles (deg, xyz),
+        (3, 3) matrix, or ``"random"`` (with ``seed``).
+    contact : {"hertz_tsuji", "hertz", "hertz_calibrated", "linear"}
+    dt : float, s, optional
+        Integration step; automatic from the stiffest contact when None. A step
+        above the stable limit is refused unless ``allow_unstable_dt``.
+    duration : float, s, optional
+        Simulated time; None runs until the body rests (at most ``max_duration``).
+    record_every : float, s, optional
+        Recording stride, independent of dt (rounded to a whole number of steps);
+        default: 1/25 of the contact time.
+    velocity : float (downward speed) or (3,) m/s, optional; angular_velocity (3,) rad/s world.
+    gravity : float, m/s^2
+    restitution, friction : float, optional
+        Override the pair's coefficients.
+    record_contacts : bool
+        Also record per-sub-sphere contact forces and points.
+
+    Returns
+    -------
+    DropResult
+    """
+    prep = prepare_drop(body, height, surface=surface, material=material, orientation=orientation,
+                        contact=contact, dt=dt, seed=seed, velocity=velocity,
+                        angular_velocity=angular_velocity, gravity=gravity, restitution=restitution,
+                        friction=friction, allow_unstable_dt=allow_unstable_dt)
+    st, dt, lim = prep["state"], prep["dt"], prep["limits"]
+    if record_every is None:
+        record_every = lim.contact_time / 25.0
+    if not (np.isfinite(record_every) and record_every > 0):
+        raise ValueError(f"record_every must be a positive time (s), got {record_every!r}")
+    stride = max(1, int(round(record_every / dt)))
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive time (s), got {duration!r}")
+    t_end = duration if duration is not None else max_duration
+    chunk = max(stride, int(math.ceil(CHUNK_SECONDS / dt / stride)) * stride)
+    n_total = int(math.ceil(t_end / dt - 1e-9))
+    grav = prep["gravity"]
+    S = body.n
+    gap_steps = max(3, int(round(1e-4 / dt)))  # a separation shorter than 0.1 ms does not end an impact
+
+    _engine.compute_forces(prep["law"], st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"],
+                           st["inertia"], st["sph_first"], st["sph_off"], st["sph_rad"],
+                           st["pl_point"], st["pl_normal"], st["params"], st["shear"], st["force"],
+                           st["torque"], st["sph_force"], st["sph_point"])
+    ke0 = float(_engine.kinetic_energy(0, st["vel"], st["Lb"], st["mass"], st["inertia"]))
+    e_budget = ke0 + body.mass * float(np.linalg.norm(grav)) * (height + body.bounding_radius)
+    st["imp_state"][0, 4] = st["vel"][0, 2]
+    st["imp_state"][0, 5] = ke0
+    frames = {k: [] for k in ("time", "pos", "quat", "vel", "w", "fn", "ft", "def", "ke", "el", "pe",
+                              "sf", "sp")}
+    # the initial frame
+    R0 = _quat.to_matrix(st["quat"][0])
+    w_world0 = R0 @ (st["Lb"][0] / st["inertia"][0])
+    for k, v in (("time", [0.0]), ("pos", st["pos"].copy()[None]), ("quat", st["quat"].copy()[None]),
+                 ("vel", st["vel"].copy()[None]), ("w", w_world0[None, None]),
+                 ("fn", np.zeros((1, 1))), ("ft", np.zeros((1, 1))), ("def", np.zeros((1, 1))),
+                 ("ke", np.array([[ke0]])), ("el", np.zeros((1, 1))), ("pe", np.zeros((1, 1)))):
+        frames[k].append(np.asarray(v, float))
+    if record_contacts:
+        frames["sf"].append(np.zeros((1, S, 3)))
+        frames["sp"].append(np.zeros((1, S, 3)))
+
+    done = 0
+    t = 0.0
+    quiet_since = None
+    while done < n_total:
+        n = min(chunk, n_total - done)
+        n_rec = n // stride
+        rec = dict(time=np.zeros(n_rec), pos=np.zeros((n_rec, 1, 3)), quat=np.zeros((n_rec, 1, 4)),
+                   vel=np.zeros((n_rec, 1, 3)), w=np.zeros((n_rec, 1, 3)), fn=np.zeros((n_rec, 1)),
+                   ft=np.zeros((n_rec, 1)), de=np.zeros((n_rec, 1)), ke=np.zeros((n_rec, 1)),
+                   el=np.zeros((n_rec, 1)), pe=np.zeros((n_rec, 1)))
+        sf = np.zeros((n_rec if record_contacts else 1, S, 3))
+        sp = np.zeros_like(sf)
+        status, steps = _engine.run_steps(
+            n, stride, t, dt, prep["law"], grav, st["pos"], st["quat"], st["vel"], st["Lb"],
+            st["mass"], st["inertia"], st["bound_r"], st["sph_first"], st["sph_off"], st["sph_rad"],
+            st["pl_point"], st["pl_normal"], st["params"], st["shear"], st["force"], st["torque"],
+            st["sph_force"], st["sph_point"], MAX_OVERLAP_FRACTION, gap_steps, st["imp_state"],
+            st["impacts"], st["n_impacts"], st["pe_ref"], rec["time"], rec["pos"], rec["quat"],
+            rec["vel"], rec["w"], rec["fn"], rec["ft"], rec["de"], rec["ke"], rec["el"], rec["pe"],
+            sf, sp, record_contacts, skip_far)
+        if status == _engine.BLOWUP_NAN:
+            raise SimulationError(f"the integration blew up (NaN) at t = {t + steps * dt:.4g} s with "
+                                  f"dt = {dt:.3g} s; use a smaller dt (stable limit {lim.critical:.3g} s)")
+        if status == _engine.BLOWUP_OVERLAP:
+            raise SimulationError(
+                f"a sub-sphere overlapped the surface by more than {MAX_OVERLAP_FRACTION:.0%} of its radius "
+                f"at t = {t + steps * dt:.4g} s: the contact is too soft for this impact or dt = {dt:.3g} s "
+                f"is too large (stable limit {lim.critical:.3g} s); check the material and the time step")
+        if status == _engine.IMPACT_OVERFLOW:
+            warnings.warn("more impacts than the table holds; stopping the run early", RuntimeWarning)
+        done += steps
+        t += steps * dt
+        for k, key in (("time", "time"), ("pos", "pos"), ("quat", "quat"), ("vel", "vel"), ("w", "w"),
+                       ("fn", "fn"), ("ft", "ft"), ("def", "de"), ("ke", "ke"), ("el", "el"), ("pe", "pe")):
+            frames[k].append(rec[key])
+        if record_contacts:
+            frames["sf"].append(sf)
+            frames["sp"].append(sp)
+        energy = rec["ke"][:, 0] + rec["el"][:, 0] + rec["pe"][:, 0]
+        if n_rec and energy.max() > ke0 + 0.01 * e_budget + 1e-12:
+            raise SimulationError(
+                f"the total energy grew by {energy.max() - ke0:.3g} J (more than 1% of the "
+                f"{e_budget:.3g} J in play) by t = {t:.4g} s: the integration is unstable at "
+                f"dt = {dt:.3g} s (stable limit {lim.critical:.3g} s); use a smaller dt")
+        if status == _engine.IMPACT_OVERFLOW:
+            break
+        if duration is None and n_rec:
+            quiet = (rec["fn"][:, 0] > 0) & (rec["ke"][:, 0] < 1e-5 * body.mass * G * body.bounding_radius)
+            if quiet.all():
+                quiet_since = rec["time"][0] if quiet_since is None else quiet_since
+                if t - quiet_since >= REST_WINDOW:
+                    break
+            else:
+                quiet_since = None
+    return _build_result(body, prep, frames, record_contacts, height=height, surface=surface,
+                         material=material, contact=contact, stride=stride,
+                         at_rest=quiet_since is not None and duration is None)
+
+
+def _name(x):
+    return x if isinstance(x, str) else getattr(x, "name", str(x))
+
+
+def _build_result(body, prep, frames, record_contacts, *, height, surface, material, contact, stride,
+                  at_rest):
+    st, dt = prep["state"], prep["dt"]
+    cat = {k: np.concatenate(v) for k, v in frames.items() if v}
+    ke, el, pe = cat["ke"][:, 0], cat["el"][:, 0], cat["pe"][:, 0]
+    e0 = ke[0]
+    impacts = []
+    mat = prep["material"]
+    n_imp = int(st["n_impacts"][0])
+    for k in range(n_imp):
+        row = st["impacts"][0, k]
+        vin, vout = row[_engine.I_VIN], row[_engine.I_VOUT]
+        last_open = (k == n_imp - 1) and st["imp_state"][0, 0] == 1.0 and at_rest
+        rebound = 0.0 if last_open else max(vout, 0.0)
+        absorbed = row[_engine.I_EIN] - row[_engine.I_EOUT]
+        impacts.append(Impact(
+            index=k, t_start=float(row[_engine.I_TSTART]), t_end=float(row[_engine.I_TEND]),
+            peak_normal_force=float(row[_engine.I_PEAKF]),
+            contact_time=float(row[_engine.I_TEND] - row[_engine.I_TSTART]),
+            max_deformation=float(row[_engine.I_MAXDEF]), impact_speed=float(max(-vin, 0.0)),
+            rebound_speed=float(rebound),
+            restitution=float(rebound / -vin) if vin < 0 else 0.0,
+            absorbed_energy=float(absorbed),
+            impact_point_body=[float(row[_engine.I_PX]), float(row[_engine.I_PY]), float(row[_engine.I_PZ])],
+            peak_tangential_force=float(row[_engine.I_PEAKFT]),
+            bruise_volume=(None if mat.bruise_susceptibility is None
+                           else float(mat.bruise_susceptibility * max(absorbed, 0.0)))))
+    lim = prep["limits"]
+    params = {"height": float(height), "surface": _name(surface), "material": _name(material),
+              "contact": contact, "dt": dt, "record_every": dt * stride, "restitution": prep["pair"].restitution,
+              "friction": prep["pair"].friction, "effective_modulus": prep["pair"].effective_modulus,
+              "damping_ratio": prep["zeta"], "impact_speed_expected": prep["speed"],
+              "dt_critical": lim.critical, "contact_time_hertz": lim.contact_time,
+              "rayleigh_time": lim.rayleigh, "at_rest": bool(at_rest), "gravity": float(-prep["gravity"][2]),
+              "orientation": [float(x) for x in prep["q0"]]}
+    kw = {}
+    if record_contacts:
+        sf, sp = cat["sf"], cat["sp"]
+        touching = np.any(sf != 0.0, axis=2)
+        counts = touching.sum(axis=1)
+        kw["contact_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        fr, sph = np.nonzero(touching)
+        kw["contact_sphere"] = sph.astype(np.int64)
+        kw["contact_point"] = sp[fr, sph]
+        kw["contact_force"] = sf[fr, sph]
+    return DropResult(
+        body=body, time=cat["time"], position=cat["pos"][:, 0], orientation=cat["quat"][:, 0],
+        velocity=cat["vel"][:, 0], angular_velocity=cat["w"][:, 0], normal_force=cat["fn"][:, 0],
+        tangential_force=cat["ft"][:, 0], deformation=cat["def"][:, 0], kinetic_energy=ke,
+        elastic_energy=el, dissipated_energy=e0 - (ke + el + pe), potential_energy=pe, impacts=impacts,
+        params=params, **kw)

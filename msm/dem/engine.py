@@ -1,0 +1,474 @@
+"""The numba kernels of the multi-sphere DEM: B rigid bodies against P planes.
+
+State is a struct of arrays (STYLE.md): bodies (position, quaternion,
+velocity, body-frame angular momentum) and one flat table of all sub-spheres
+indexed by body (``sph_first`` is a CSR offset array: body ``b`` owns spheres
+``sph_first[b]:sph_first[b+1]``).
+
+Per step, exactly as the founding thesis writes it:
+
+* per contact c of sub-sphere s of body p: f_psc = f_n n + f_t;
+* per sub-sphere: f_ps = sum_c f_psc, M_t,ps = sum_c r_psc x f_t,psc
+  (r_psc from the sphere's centre to the contact point);
+* per body: f_p = sum_s f_ps, M_p = sum_s (d_ps x f_ps + M_t,ps)
+  (d_ps from the centre of mass to the sphere's centre);
+* a_p = f_p / m_p + g; the angular momentum follows from M_p and the
+  rotation from Euler's equations in the (principal) body frame.
+
+Integration is a kick-drift-kick leapfrog (velocity Verlet), second order in
+time: translation by the usual half kicks; rotation by half kicks of the
+angular momentum and a free-rotation drift by the symplectic splitting of
+Dullweber, Leimkuhler & McLachlan (1997, J. Chem. Phys. 107:5840), rotations
+about the principal axes x(h/2) y(h/2) z(h) y(h/2) x(h/2), which keeps the
+quaternion unit and conserves energy and angular momentum of a free body.
+Velocity-dependent (damping) forces use the half-step velocity.
+
+A body whose bounding sphere is clear of every plane skips its sub-spheres
+(nothing to compute; results are unchanged).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import njit
+
+# columns of the per (body, plane) contact parameter table
+P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN = 0, 1, 2, 3, 4
+N_PARAMS = 5
+# columns of the per-body impact table
+(I_TSTART, I_TEND, I_PEAKF, I_PEAKFT, I_MAXDEF, I_VIN, I_VOUT, I_EIN, I_EOUT,
+ I_PX, I_PY, I_PZ) = range(12)
+N_IMPACT = 12
+# status codes
+OK, BLOWUP_NAN, BLOWUP_OVERLAP, IMPACT_OVERFLOW = 0, 1, 2, 3
+
+
+@njit
+def quat_to_matrix(q, R):
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - z * w)
+    R[0, 2] = 2 * (x * z + y * w)
+    R[1, 0] = 2 * (x * y + z * w)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - x * w)
+    R[2, 0] = 2 * (x * z - y * w)
+    R[2, 1] = 2 * (y * z + x * w)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit
+def _rotate_axis(q, L, k, angle):
+    """Free rotation of the body by ``angle`` about its principal axis ``k``.
+
+    q <- q * (axis k, angle); the body-frame angular momentum turns the other way.
+    """
+    c = math.cos(0.5 * angle)
+    s = math.sin(0.5 * angle)
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    if k == 0:
+        q[0] = w * s + x * c
+        q[1] = y * c + z * s
+        q[2] = z * c - y * s
+        q[3] = w * c - x * s
+    elif k == 1:
+        q[0] = x * c - z * s
+        q[1] = w * s + y * c
+        q[2] = z * c + x * s
+        q[3] = w * c - y * s
+    else:
+        q[0] = x * c + y * s
+        q[1] = y * c - x * s
+        q[2] = w * s + z * c
+        q[3] = w * c - z * s
+    cf = c * c - s * s
+    sf = 2.0 * s * c
+    i = (k + 1) % 3
+    j = (k + 2) % 3
+    li = L[i]
+    lj = L[j]
+    L[i] = cf * li + sf * lj
+    L[j] = -sf * li + cf * lj
+
+
+@njit
+def free_rotation(q, L, inertia, h):
+    """DLM splitting for one body over time ``h``: x(h/2) y(h/2) z(h) y(h/2) x(h/2)."""
+    _rotate_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+    _rotate_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+    _rotate_axis(q, L, 2, h * L[2] / inertia[2])
+    _rotate_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
+    _rotate_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for a in range(4):
+        q[a] /= n
+
+
+@njit(inline="always")
+def normal_force(law, d, dd, R, meff, Estar, zeta, klin):
+    """Normal force magnitude (N, > 0 repulsive) and the elastic part.
+
+    d: overlap (m), dd: overlap rate (m/s, > 0 approaching), R: radius (m),
+    meff: effective mass at the contact (kg).  Returns (F, F_elastic, k_tangent).
+    """
+    if law == 3:
+        fe = klin * d
+        c = 2.0 * zeta * math.sqrt(klin * meff)
+        return fe + c * dd, fe, klin
+    sq = math.sqrt(R * d)
+    fe = 4.0 / 3.0 * Estar * sq * d
+    kt = 2.0 * Estar * sq  # S_n = dF/dd
+    if law == 0:
+        return fe, fe, kt
+    f = fe + 2.0 * zeta * math.sqrt(kt * meff) * dd
+    if law == 2 and f < 0.0:
+        f = 0.0
+    return f, fe, kt
+
+
+@njit
+def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
+                sph_point, out):
+    """Contact forces on body ``b`` from all planes; returns nothing, fills arrays.
+
+    force, torque: (B, 3) world; sph_force, sph_point: (S, 3) per sub-sphere
+    (force on the sphere and its last contact point); out: (8,) running
+    per-body totals: [normal force, tangential x, y, z, max overlap, elastic
+    energy, any contact, max overlap fraction].
+    """
+    quat_to_matrix(quat[b], R)
+    # angular velocity, world: R (L / I)
+    wbx = Lb[b, 0] / inertia[b, 0]
+    wby = Lb[b, 1] / inertia[b, 1]
+    wbz = Lb[b, 2] / inertia[b, 2]
+    wx = R[0, 0] * wbx + R[0, 1] * wby + R[0, 2] * wbz
+    wy = R[1, 0] * wbx + R[1, 1] * wby + R[1, 2] * wbz
+    wz = R[2, 0] * wbx + R[2, 1] * wby + R[2, 2] * wbz
+    fx = fy = fz = 0.0
+    tx = ty = tz = 0.0
+    P = pl_point.shape[0]
+    for s in range(sph_first[b], sph_first[b + 1]):
+        # d_ps: centre of mass -> sphere centre, world
+        dx = R[0, 0] * sph_off[s, 0] + R[0, 1] * sph_off[s, 1] + R[0, 2] * sph_off[s, 2]
+        dy = R[1, 0] * sph_off[s, 0] + R[1, 1] * sph_off[s, 1] + R[1, 2] * sph_off[s, 2]
+        dz = R[2, 0] * sph_off[s, 0] + R[2, 1] * sph_off[s, 1] + R[2, 2] * sph_off[s, 2]
+        cx = pos[b, 0] + dx
+        cy = pos[b, 1] + dy
+        cz = pos[b, 2] + dz
+        rad = sph_rad[s]
+        fsx = fsy = fsz = 0.0  # f_ps
+        msx = msy = msz = 0.0  # M_t,ps
+        for p in range(P):
+            nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+            gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
+            d = rad - gap
+            if d <= 0.0:
+                shear[s, p, 0] = 0.0
+                shear[s, p, 1] = 0.0
+                shear[s, p, 2] = 0.0
+                continue
+            # r_psc: sphere centre -> contact point (on the plane)
+            rc = -gap
+            rx, ry, rz = rc * nx, rc * ny, rc * nz
+            ax, ay, az = dx + rx, dy + ry, dz + rz  # centre of mass -> contact point
+            # velocity of the contact point
+            vx = vel[b, 0] + wy * az - wz * ay
+            vy = vel[b, 1] + wz * ax - wx * az
+            vz = vel[b, 2] + wx * ay - wy * ax
+            vn = vx * nx + vy * ny + vz * nz
+            dd = -vn
+            # effective mass: 1 / (1/m + u . I^-1 u), u = R^T (a x n)
+            ux = ay * nz - az * ny
+            uy = az * nx - ax * nz
+            uz = ax * ny - ay * nx
+            ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
+            uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
+            ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
+            meff = 1.0 / (1.0 / mass[b] + ubx * ubx / inertia[b, 0] + uby * uby / inertia[b, 1]
+                          + ubz * ubz / inertia[b, 2])
+            Estar = params[b, p, P_ESTAR]
+            zeta = params[b, p, P_ZETA]
+            fn, fe, kn = normal_force(law, d, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
+            # tangential: Mindlin spring with history, Coulomb cap
+            vtx = vx - vn * nx
+            vty = vy - vn * ny
+            vtz = vz - vn * nz
+            sx, sy, sz = shear[s, p, 0], shear[s, p, 1], shear[s, p, 2]
+            sn = sx * nx + sy * ny + sz * nz  # keep the spring in the tangent plane
+            sx -= sn * nx
+            sy -= sn * ny
+            sz -= sn * nz
+            sx += vtx * dt
+            sy += vty * dt
+            sz += vtz * dt
+            mu = params[b, p, P_MU]
+            ftx = fty = ftz = 0.0
+            if mu > 0.0:
+                if law == 3:
+                    kt = 2.0 / 7.0 * params[b, p, P_KLIN]
+                else:
+                    kt = 8.0 * params[b, p, P_GSTAR] * math.sqrt(rad * d)
+                ct = 2.0 * zeta * math.sqrt(kt * meff)
+                ftx = -kt * sx - ct * vtx
+                fty = -kt * sy - ct * vty
+                ftz = -kt * sz - ct * vtz
+                ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+                fmax = mu * (fn if fn > 0.0 else 0.0)
+                if ft > fmax:
+                    scale = fmax / ft if ft > 0.0 else 0.0
+                    ftx *= scale
+                    fty *= scale
+                    ftz *= scale
+                    # the spring holds what friction allows
+                    sx = -ftx / kt
+                    sy = -fty / kt
+                    sz = -ftz / kt
+                out[5] += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+            else:
+                sx = sy = sz = 0.0
+            shear[s, p, 0] = sx
+            shear[s, p, 1] = sy
+            shear[s, p, 2] = sz
+            fsx += fn * nx + ftx
+            fsy += fn * ny + fty
+            fsz += fn * nz + ftz
+            msx += ry * ftz - rz * fty
+            msy += rz * ftx - rx * ftz
+            msz += rx * fty - ry * ftx
+            out[0] += fn
+            out[1] += ftx
+            out[2] += fty
+            out[3] += ftz
+            if d > out[4]:
+                out[4] = d
+            if d / rad > out[7]:
+                out[7] = d / rad
+            if law == 3:
+                out[5] += 0.5 * fe * d
+            else:
+                out[5] += 0.4 * fe * d
+            out[6] = 1.0
+            sph_point[s, 0] = cx - gap * nx
+            sph_point[s, 1] = cy - gap * ny
+            sph_point[s, 2] = cz - gap * nz
+        sph_force[s, 0] = fsx
+        sph_force[s, 1] = fsy
+        sph_force[s, 2] = fsz
+        fx += fsx
+        fy += fsy
+        fz += fsz
+        tx += dy * fsz - dz * fsy + msx
+        ty += dz * fsx - dx * fsz + msy
+        tz += dx * fsy - dy * fsx + msz
+    force[b, 0] = fx
+    force[b, 1] = fy
+    force[b, 2] = fz
+    torque[b, 0] = tx
+    torque[b, 1] = ty
+    torque[b, 2] = tz
+
+
+@njit
+def _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
+    """True when the body's bounding sphere touches no plane: no sub-sphere can."""
+    for p in range(pl_point.shape[0]):
+        gap = ((pos[b, 0] - pl_point[p, 0]) * pl_normal[p, 0] + (pos[b, 1] - pl_point[p, 1]) * pl_normal[p, 1]
+               + (pos[b, 2] - pl_point[p, 2]) * pl_normal[p, 2])
+        if gap < bound_r[b]:
+            return False
+    return True
+
+
+@njit
+def _kick(b, h, vel, Lb, mass, force, torque, gravity, R):
+    vel[b, 0] += h * (force[b, 0] / mass[b] + gravity[0])
+    vel[b, 1] += h * (force[b, 1] / mass[b] + gravity[1])
+    vel[b, 2] += h * (force[b, 2] / mass[b] + gravity[2])
+    # torque into the body frame: R^T M
+    Lb[b, 0] += h * (R[0, 0] * torque[b, 0] + R[1, 0] * torque[b, 1] + R[2, 0] * torque[b, 2])
+    Lb[b, 1] += h * (R[0, 1] * torque[b, 0] + R[1, 1] * torque[b, 1] + R[2, 1] * torque[b, 2])
+    Lb[b, 2] += h * (R[0, 2] * torque[b, 0] + R[1, 2] * torque[b, 1] + R[2, 2] * torque[b, 2])
+
+
+@njit
+def kinetic_energy(b, vel, Lb, mass, inertia):
+    ke = 0.5 * mass[b] * (vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2)
+    for k in range(3):
+        ke += 0.5 * Lb[b, k] * Lb[b, k] / inertia[b, k]
+    return ke
+
+
+@njit
+def run_steps(n_steps, stride, t0, dt, law, gravity,
+              pos, quat, vel, Lb, mass, inertia, bound_r,
+              sph_first, sph_off, sph_rad, pl_point, pl_normal, params, shear,
+              force, torque, sph_force, sph_point, max_overlap_frac, gap_steps,
+              # impact tracking, carried between calls
+              imp_state, impacts, n_impacts, pe_ref,
+              # recording
+              rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
+              rec_el, rec_pe, rec_sforce, rec_spoint, record_contacts, skip_far):
+    """Advance all bodies ``n_steps`` steps of ``dt`` (s); record every ``stride`` steps.
+
+    Recording row ``k`` holds the state after step ``(k + 1) * stride``.
+    ``imp_state`` (B, 8): [in contact, steps since last touch, open impact index,
+    t of last touch, v_n at last touch, ...]; ``impacts`` (B, cap, N_IMPACT).
+    ``force``/``torque`` (B, 3) hold the forces of the current state on entry
+    and on exit.  ``skip_far``: skip the sub-spheres of bodies whose bounding
+    sphere touches no plane (exact; off only to measure what it saves).  Returns (status, steps done).
+    """
+    B = pos.shape[0]
+    R = np.empty((3, 3))
+    out = np.zeros(8)
+    nrec = 0
+    for step in range(n_steps):
+        t = t0 + (step + 1) * dt
+        for b in range(B):
+            quat_to_matrix(quat[b], R)
+            _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
+            pos[b, 0] += dt * vel[b, 0]
+            pos[b, 1] += dt * vel[b, 1]
+            pos[b, 2] += dt * vel[b, 2]
+            free_rotation(quat[b], Lb[b], inertia[b], dt)
+            for k in range(8):
+                out[k] = 0.0
+            if skip_far and _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
+                for k in range(3):
+                    force[b, k] = 0.0
+                    torque[b, k] = 0.0
+                for s in range(sph_first[b], sph_first[b + 1]):
+                    for p in range(pl_point.shape[0]):
+                        shear[s, p, 0] = 0.0
+                        shear[s, p, 1] = 0.0
+                        shear[s, p, 2] = 0.0
+                    sph_force[s, 0] = 0.0
+                    sph_force[s, 1] = 0.0
+                    sph_force[s, 2] = 0.0
+            else:
+                body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                            pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
+                            sph_point, out)
+            quat_to_matrix(quat[b], R)
+            _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
+            # ---- checks
+            if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
+                    and math.isfinite(vel[b, 2])):
+                return BLOWUP_NAN, step + 1
+            if out[7] > max_overlap_frac:
+                return BLOWUP_OVERLAP, step + 1
+            # ---- impact tracking (per step, so peaks are exact to the step)
+            touching = out[6] > 0.0
+            if touching:
+                ft = math.sqrt(out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+                if imp_state[b, 0] == 0.0:  # a new impact starts
+                    k = int(n_impacts[b])
+                    if k >= impacts.shape[1]:
+                        return IMPACT_OVERFLOW, step + 1
+                    n_impacts[b] += 1
+                    imp_state[b, 0] = 1.0
+                    imp_state[b, 2] = k
+                    # the overlap crossed zero inside this step: interpolate with the approach speed
+                    vin = -imp_state[b, 4]
+                    frac = out[4] / (vin * dt) if vin > 0.0 else 1.0
+                    impacts[b, k, I_TSTART] = t - dt * min(frac, 1.0)
+                    impacts[b, k, I_PEAKF] = 0.0
+                    impacts[b, k, I_PEAKFT] = 0.0
+                    impacts[b, k, I_MAXDEF] = 0.0
+                    # velocity and energy before this step's contact: from the recorded pre-step values
+                    impacts[b, k, I_VIN] = imp_state[b, 4]
+                    impacts[b, k, I_EIN] = imp_state[b, 5]
+                k = int(imp_state[b, 2])
+                imp_state[b, 1] = 0.0
+                imp_state[b, 3] = t
+                imp_state[b, 6] = out[4]
+                if out[0] > impacts[b, k, I_PEAKF]:
+                    impacts[b, k, I_PEAKF] = out[0]
+                    # impact point: mean contact point of the spheres in contact, body frame
+                    wsum = 0.0
+                    px = py = pz = 0.0
+                    for s in range(sph_first[b], sph_first[b + 1]):
+                        fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
+                        if fs > 0.0:
+                            wsum += fs
+                            px += fs * (sph_point[s, 0] - pos[b, 0])
+                            py += fs * (sph_point[s, 1] - pos[b, 1])
+                            pz += fs * (sph_point[s, 2] - pos[b, 2])
+                    if wsum > 0.0:
+                        px /= wsum
+                        py /= wsum
+                        pz /= wsum
+                        impacts[b, k, I_PX] = R[0, 0] * px + R[1, 0] * py + R[2, 0] * pz
+                        impacts[b, k, I_PY] = R[0, 1] * px + R[1, 1] * py + R[2, 1] * pz
+                        impacts[b, k, I_PZ] = R[0, 2] * px + R[1, 2] * py + R[2, 2] * pz
+                if ft > impacts[b, k, I_PEAKFT]:
+                    impacts[b, k, I_PEAKFT] = ft
+                if out[4] > impacts[b, k, I_MAXDEF]:
+                    impacts[b, k, I_MAXDEF] = out[4]
+            # mechanical energy and normal velocity now (for the next impact's start / this one's end)
+            e_mech = (kinetic_energy(b, vel, Lb, mass, inertia)
+                      - mass[b] * (gravity[0] * (pos[b, 0] - pe_ref[b, 0]) + gravity[1] * (pos[b, 1] - pe_ref[b, 1])
+                                   + gravity[2] * (pos[b, 2] - pe_ref[b, 2])))
+            vn_now = (vel[b, 0] * pl_normal[0, 0] + vel[b, 1] * pl_normal[0, 1] + vel[b, 2] * pl_normal[0, 2])
+            if not touching:
+                if imp_state[b, 0] == 1.0:
+                    imp_state[b, 1] += 1.0
+                    k = int(imp_state[b, 2])
+                    if imp_state[b, 1] == 1.0:  # first free step: candidate end of the impact
+                        frac = imp_state[b, 6] / (vn_now * dt) if vn_now > 0.0 else 1.0
+                        impacts[b, k, I_TEND] = t - dt + dt * min(frac, 1.0)
+                        impacts[b, k, I_VOUT] = vn_now
+                        impacts[b, k, I_EOUT] = e_mech
+                    if imp_state[b, 1] >= gap_steps:
+                        imp_state[b, 0] = 0.0
+                imp_state[b, 4] = vn_now
+                imp_state[b, 5] = e_mech
+            else:
+                impacts[b, int(imp_state[b, 2]), I_TEND] = t
+                impacts[b, int(imp_state[b, 2]), I_VOUT] = vn_now
+                impacts[b, int(imp_state[b, 2]), I_EOUT] = e_mech
+            # ---- recording
+            if (step + 1) % stride == 0:
+                r = nrec
+                rec_pos[r, b, 0] = pos[b, 0]
+                rec_pos[r, b, 1] = pos[b, 1]
+                rec_pos[r, b, 2] = pos[b, 2]
+                for k in range(4):
+                    rec_quat[r, b, k] = quat[b, k]
+                for k in range(3):
+                    rec_vel[r, b, k] = vel[b, k]
+                wbx = Lb[b, 0] / inertia[b, 0]
+                wby = Lb[b, 1] / inertia[b, 1]
+                wbz = Lb[b, 2] / inertia[b, 2]
+                for k in range(3):
+                    rec_w[r, b, k] = R[k, 0] * wbx + R[k, 1] * wby + R[k, 2] * wbz
+                rec_fn[r, b] = out[0]
+                rec_ft[r, b] = math.sqrt(out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+                rec_def[r, b] = out[4]
+                rec_ke[r, b] = kinetic_energy(b, vel, Lb, mass, inertia)
+                rec_el[r, b] = out[5]
+                rec_pe[r, b] = -mass[b] * (gravity[0] * (pos[b, 0] - pe_ref[b, 0]) + gravity[1] * (pos[b, 1] - pe_ref[b, 1])
+                                           + gravity[2] * (pos[b, 2] - pe_ref[b, 2]))
+                if record_contacts:
+                    for s in range(sph_first[b], sph_first[b + 1]):
+                        for k in range(3):
+                            rec_sforce[r, s, k] = sph_force[s, k]
+                            rec_spoint[r, s, k] = sph_point[s, k]
+        if (step + 1) % stride == 0:
+            rec_time[nrec] = t
+            nrec += 1
+    return OK, n_steps
+
+
+@njit
+def compute_forces(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                   pl_point, pl_normal, params, shear, force, torque, sph_force, sph_point):
+    """Forces of the current state (before the first step); the springs do not advance."""
+    R = np.empty((3, 3))
+    out = np.zeros(8)
+    for b in range(pos.shape[0]):
+        body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                    pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,
+                    sph_point, out)

@@ -1,0 +1,79 @@
+"""Choosing and checking the time step.
+
+Two limits, both from the stiffest contact the run can meet:
+
+* accuracy: the Hertz contact time at the expected impact speed,
+  t_c = 2.9432 d_max / v with d_max = (15 m* v^2 / (16 E* sqrt(R)))^(2/5);
+  the automatic step resolves it with ``STEPS_PER_CONTACT`` steps;
+* stability: the explicit leapfrog is stable for a linear oscillator while
+  dt < 2 / w (Hairer, Lubich & Wanner, Geometric Numerical Integration,
+  I.1), reduced by damping to dt < 2 (sqrt(1 + z^2) - z) / w.  The stiffest
+  oscillator is the contact at its deepest overlap: normal w_n^2 = S_n / m*,
+  with S_n = 2 E* sqrt(R d_max) the tangent stiffness, and tangential
+  w_t^2 = k_t / m_t with k_t = 8 G* sqrt(R d_max) and m_t the tangential
+  effective mass (2/7 m for a solid sphere rolling).  The Rayleigh time of
+  the sub-sphere (pi R sqrt(rho / G) / (0.1631 nu + 0.8766)) is reported too;
+  it limits wave propagation through packings, not a single impact.
+
+m* is bounded below over every orientation by 1 / (1/m + max|d|^2 / I_min),
+so the chosen step is safe whichever sphere touches first.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .contact import HERTZ_TIME
+
+__all__ = ["StepLimits", "step_limits", "STEPS_PER_CONTACT"]
+
+STEPS_PER_CONTACT = 60   # the automatic dt resolves the shortest contact with this many steps
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    contact_time: float     # s, Hertz contact time of the stiffest sub-sphere contact
+    critical: float         # s, stability limit of the explicit integration
+    rayleigh: float         # s, Rayleigh time of the smallest sub-sphere
+    automatic: float        # s, the step chosen when dt=None
+
+    @property
+    def margin(self) -> float:
+        """How far the automatic step sits inside the stable region (critical / automatic)."""
+        return self.critical / self.automatic
+
+
+def step_limits(*, meff_min, radii, E_star, G_star, zeta, speed, density=None,
+                shear_modulus=None, poisson=0.3, law="hertz_tsuji", k_linear=None) -> StepLimits:
+    """Time-step limits for sub-spheres of ``radii`` (m) on a body whose effective
+    contact mass is at least ``meff_min`` (kg).
+
+    ``speed`` is the expected impact speed (m/s); ``zeta`` the contact's damping
+    ratio; ``density``, ``shear_modulus`` and ``poisson`` of the body material
+    give the Rayleigh time.
+    """
+    v = max(speed, 0.05)  # a resting contact still needs a finite limit
+    tc = math.inf
+    crit = math.inf
+    for R in radii:
+        if law == "linear":
+            kn = k_linear
+            tc_r = math.pi * math.sqrt(meff_min / kn)
+            kt = 2.0 / 7.0 * kn
+        else:
+            d = (15.0 * meff_min * v * v / (16.0 * E_star * math.sqrt(R))) ** 0.4
+            tc_r = HERTZ_TIME * d / v
+            kn = 2.0 * E_star * math.sqrt(R * d)
+            kt = 8.0 * G_star * math.sqrt(R * d)
+        damp = math.sqrt(1.0 + zeta * zeta) - zeta
+        w_n = math.sqrt(kn / meff_min)
+        w_t = math.sqrt(kt / (2.0 / 7.0 * meff_min)) if G_star > 0 else 0.0
+        crit = min(crit, 2.0 * damp / max(w_n, w_t))
+        tc = min(tc, tc_r)
+    if density and shear_modulus:
+        rayleigh = (math.pi * min(radii) * math.sqrt(density / shear_modulus)
+                    / (0.1631 * poisson + 0.8766))
+    else:
+        rayleigh = math.inf
+    auto = min(tc / STEPS_PER_CONTACT, 0.5 * crit)
+    return StepLimits(contact_time=tc, critical=crit, rayleigh=rayleigh, automatic=auto)
