@@ -52,6 +52,9 @@ def main(argv=None) -> int:
     except (UserError, ValueError, FileNotFoundError, FileExistsError) as exc:
         print(f"msm {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and closed
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"msm {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -21,7 +21,7 @@ angular momentum and a free-rotation drift by the symplectic splitting of
 Dullweber, Leimkuhler & McLachlan (1997, J. Chem. Phys. 107:5840), rotations
 about the principal axes x(h/2) y(h/2) z(h) y(h/2) x(h/2), which keeps the
 quaternion unit and conserves energy and angular momentum of a free body.
-Velocity-dependent (damping) forces use the half-step velocity.
+Velocity-dependent (damping) forces use the velocity predicted at the full step.
 
 A body whose bounding sphere is clear of every plane skips its sub-spheres
 (nothing to compute; results are unchanged).
@@ -314,8 +314,10 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     """Advance all bodies ``n_steps`` steps of ``dt`` (s); record every ``stride`` steps.
 
     Recording row ``k`` holds the state after step ``(k + 1) * stride``.
-    ``imp_state`` (B, 8): [in contact, steps since last touch, open impact index,
-    t of last touch, v_n at last touch, ...]; ``impacts`` (B, cap, N_IMPACT).
+    ``imp_state`` (B, 8), carried between calls: [impact open, free steps since the
+    last touch, open impact index, t of last touch, v_n before contact, mechanical
+    energy before contact, overlap of the previous step, normal force of the previous step];
+    ``impacts`` (B, cap, N_IMPACT), ``n_impacts`` (B,).
     ``force``/``torque`` (B, 3) hold the forces of the current state on entry
     and on exit.  ``skip_far``: skip the sub-spheres of bodies whose bounding
     sphere touches no plane (exact; off only to measure what it saves).  Returns (status, steps done).
@@ -323,6 +325,8 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     B = pos.shape[0]
     R = np.empty((3, 3))
     out = np.zeros(8)
+    v_half = np.empty(3)
+    L_half = np.empty(3)
     nrec = 0
     for step in range(n_steps):
         t = t0 + (step + 1) * dt
@@ -348,9 +352,20 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                     sph_force[s, 1] = 0.0
                     sph_force[s, 2] = 0.0
             else:
+                # velocity-dependent forces see the velocity predicted at the full step
+                # (half-step velocity plus half a kick of the previous forces), which keeps
+                # the damped contact second order
+                quat_to_matrix(quat[b], R)
+                for k in range(3):
+                    v_half[k] = vel[b, k]
+                    L_half[k] = Lb[b, k]
+                _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
                 body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                             pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
                             sph_point, out)
+                for k in range(3):
+                    vel[b, k] = v_half[k]
+                    Lb[b, k] = L_half[k]
             quat_to_matrix(quat[b], R)
             _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
             # ---- checks
@@ -383,7 +398,6 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                 k = int(imp_state[b, 2])
                 imp_state[b, 1] = 0.0
                 imp_state[b, 3] = t
-                imp_state[b, 6] = out[4]
                 if out[0] > impacts[b, k, I_PEAKF]:
                     impacts[b, k, I_PEAKF] = out[0]
                     # impact point: mean contact point of the spheres in contact, body frame
@@ -412,21 +426,30 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                       - mass[b] * (gravity[0] * (pos[b, 0] - pe_ref[b, 0]) + gravity[1] * (pos[b, 1] - pe_ref[b, 1])
                                    + gravity[2] * (pos[b, 2] - pe_ref[b, 2])))
             vn_now = (vel[b, 0] * pl_normal[0, 0] + vel[b, 1] * pl_normal[0, 1] + vel[b, 2] * pl_normal[0, 2])
+            # the contact time is the time the normal force is positive (what a force plate sees):
+            # its end is interpolated where the force crosses zero
+            if imp_state[b, 0] == 1.0:
+                k = int(imp_state[b, 2])
+                fprev = imp_state[b, 7]
+                if out[0] > 0.0:
+                    impacts[b, k, I_TEND] = t
+                elif fprev > 0.0:
+                    if touching:  # the force fell to zero inside the overlap: linear in F
+                        impacts[b, k, I_TEND] = t - dt + dt * fprev / (fprev - out[0])
+                    else:         # the overlap closed: interpolate it with the separation speed
+                        frac = imp_state[b, 6] / (vn_now * dt) if vn_now > 0.0 else 1.0
+                        impacts[b, k, I_TEND] = t - dt + dt * min(frac, 1.0)
+            imp_state[b, 7] = out[0]
+            imp_state[b, 6] = out[4]
             if not touching:
                 if imp_state[b, 0] == 1.0:
                     imp_state[b, 1] += 1.0
                     k = int(imp_state[b, 2])
-                    if imp_state[b, 1] == 1.0:  # first free step: candidate end of the impact
-                        frac = imp_state[b, 6] / (vn_now * dt) if vn_now > 0.0 else 1.0
-                        impacts[b, k, I_TEND] = t - dt + dt * min(frac, 1.0)
-                        impacts[b, k, I_VOUT] = vn_now
-                        impacts[b, k, I_EOUT] = e_mech
                     if imp_state[b, 1] >= gap_steps:
                         imp_state[b, 0] = 0.0
                 imp_state[b, 4] = vn_now
                 imp_state[b, 5] = e_mech
-            else:
-                impacts[b, int(imp_state[b, 2]), I_TEND] = t
+            elif out[0] != 0.0:  # the rebound is read where the last contact force acts
                 impacts[b, int(imp_state[b, 2]), I_VOUT] = vn_now
                 impacts[b, int(imp_state[b, 2]), I_EOUT] = e_mech
             # ---- recording

@@ -4,7 +4,9 @@ Two limits, both from the stiffest contact the run can meet:
 
 * accuracy: the Hertz contact time at the expected impact speed,
   t_c = 2.9432 d_max / v with d_max = (15 m* v^2 / (16 E* sqrt(R)))^(2/5);
-  the automatic step resolves it with ``STEPS_PER_CONTACT`` steps;
+  the automatic step resolves it with ``STEPS_PER_CONTACT * (1 + 2 z)``
+  steps (z the damping ratio: restitution 0.1 needs about 200 steps for
+  0.5% accuracy, 0.9 fewer than 60), and stays below half the stability limit;
 * stability: the explicit leapfrog is stable for a linear oscillator while
   dt < 2 / w (Hairer, Lubich & Wanner, Geometric Numerical Integration,
   I.1), reduced by damping to dt < 2 (sqrt(1 + z^2) - z) / w.  The stiffest
@@ -75,5 +77,7 @@ def step_limits(*, meff_min, radii, E_star, G_star, zeta, speed, density=None,
                     / (0.1631 * poisson + 0.8766))
     else:
         rayleigh = math.inf
-    auto = min(tc / STEPS_PER_CONTACT, 0.5 * crit)
+    # a heavily damped contact changes faster at its onset (the damping force grows as d^(1/4)):
+    # resolve it more finely
+    auto = min(tc / (STEPS_PER_CONTACT * (1.0 + 2.0 * zeta)), 0.5 * crit)
     return StepLimits(contact_time=tc, critical=crit, rayleigh=rayleigh, automatic=auto)

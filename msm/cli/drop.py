@@ -1,0 +1,80 @@
+"""``msm drop``: drop a model (or a single sphere) onto a surface and summarise every impact."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import UserError
+
+LAWS = ["hertz_tsuji", "hertz", "hertz_calibrated", "linear"]
+
+
+def add_parser(sub):
+    p = sub.add_parser("drop", help="drop a multi-sphere model onto a surface",
+                       description="Drop a multi-sphere model (JSON from `msm fit`) or a single sphere "
+                                   "onto a horizontal surface and print every impact until it rests.")
+    p.add_argument("model", nargs="?", help="multi-sphere model JSON (omit with --sphere)")
+    p.add_argument("--sphere", type=float, metavar="DIAMETER_M",
+                   help="drop a single sphere of this diameter (m) instead of a model")
+    p.add_argument("--mass", type=float, help="mass of the --sphere (kg); default from the material density")
+    p.add_argument("--height", type=float, default=0.1, help="fall of the lowest point (m), default 0.1")
+    p.add_argument("--surface", default="steel", help="surface material or 'rigid' (default steel)")
+    p.add_argument("--material", default="apple", help="body material (default apple)")
+    p.add_argument("--contact", default="hertz_tsuji", choices=LAWS, help="normal contact law")
+    p.add_argument("--orientation", nargs="+", metavar="X",
+                   help="quaternion x y z w, Euler angles in degrees (3 numbers), or 'random'")
+    p.add_argument("--seed", type=int, help="seed for --orientation random")
+    p.add_argument("--restitution", type=float, help="override the pair's restitution")
+    p.add_argument("--friction", type=float, help="override the pair's friction")
+    p.add_argument("--dt", type=float, help="time step (s); automatic by default")
+    p.add_argument("--duration", type=float, help="simulated time (s); default until rest")
+    p.add_argument("--record-every", type=float, help="recording stride (s)")
+    p.add_argument("--json", type=Path, help="write the full result (series and impacts) as JSON")
+    p.add_argument("--rrd", type=Path, help="write a Rerun recording of the drop")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    return p
+
+
+def _orientation(values):
+    if values is None:
+        return None
+    if len(values) == 1 and values[0] == "random":
+        return "random"
+    try:
+        return [float(v) for v in values]
+    except ValueError:
+        raise UserError("--orientation takes 4 numbers (x y z w), 3 Euler angles or 'random'") from None
+
+
+def run(args) -> int:
+    import msm
+
+    for out in (args.json, args.rrd):
+        if out is not None and out.exists() and not args.force:
+            raise UserError(f"{out} exists; pass --force to overwrite it")
+    if args.sphere is not None:
+        if args.model:
+            raise UserError("give a model file or --sphere, not both")
+        if not args.sphere > 0:
+            raise UserError(f"--sphere diameter must be positive, got {args.sphere}")
+        mat = msm.materials.get(args.material)
+        body = msm.MultiSphere.sphere(args.sphere / 2, mass=args.mass, density=mat.density,
+                                      name=f"sphere {args.sphere * 100:.2f} cm")
+    elif args.model:
+        body = msm.MultiSphere.load(args.model)
+    else:
+        raise UserError("give a model file (from `msm fit`) or --sphere DIAMETER_M")
+    result = msm.drop(body, args.height, surface=args.surface, material=args.material,
+                      orientation=_orientation(args.orientation), seed=args.seed, contact=args.contact,
+                      dt=args.dt, duration=args.duration, record_every=args.record_every,
+                      restitution=args.restitution, friction=args.friction,
+                      record_contacts=args.rrd is not None)
+    print(result.summary())
+    if args.json:
+        result.to_json(args.json)
+        print(f"wrote {args.json}")
+    if args.rrd:
+        from msm import replay
+
+        replay.save_rrd(result, args.rrd, overwrite=args.force)
+        print(f"wrote {args.rrd}  (view: msm replay {args.rrd})")
+    return 0
