@@ -1,0 +1,43 @@
+"""shape_capture: a fruit's solid shape from camera frames (or a mesh file).
+
+``silhouette(image)`` segments one frame; ``from_images`` / ``from_video``
+turn one view (solid of revolution), two or three orthogonal views or a
+turntable sequence (visual hull) into an :class:`msm.shape.Shape`, in metres
+when a scale reference (ArUco marker, disc, pixel size or known diameter) is
+given and unit-less otherwise.  Camera model: orthographic.
+
+Heavy modules (cv2, numba, skimage) load on first use.
+"""
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {
+    "silhouette": ("shape_capture.silhouette", "silhouette"),
+    "Silhouette": ("shape_capture.silhouette", "Silhouette"),
+    "CaptureWarning": ("shape_capture.silhouette", "CaptureWarning"),
+    "from_images": ("shape_capture.capture", "from_images"),
+    "from_video": ("shape_capture.capture", "from_video"),
+    "from_mesh": ("shape_capture.capture", "from_mesh"),
+    "from_frames": ("shape_capture.capture", "from_frames"),
+    "Scale": ("shape_capture.scale", "Scale"),
+    "find_marker": ("shape_capture.scale", "find_marker"),
+    "read_frames": ("shape_capture.frames", "read_frames"),
+    "read_video": ("shape_capture.frames", "read_video"),
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'shape_capture' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__
