@@ -13,9 +13,9 @@ from __future__ import annotations
 import importlib
 
 _LAZY = {
-    "silhouette": ("shape_capture.silhouette", "silhouette"),
-    "Silhouette": ("shape_capture.silhouette", "Silhouette"),
-    "CaptureWarning": ("shape_capture.silhouette", "CaptureWarning"),
+    "silhouette": ("shape_capture.segment", "silhouette"),
+    "Silhouette": ("shape_capture.segment", "Silhouette"),
+    "CaptureWarning": ("shape_capture.segment", "CaptureWarning"),
     "from_images": ("shape_capture.capture", "from_images"),
     "from_video": ("shape_capture.capture", "from_video"),
     "from_mesh": ("shape_capture.capture", "from_mesh"),

@@ -15,7 +15,7 @@ import numpy as np
 
 from .frames import Frame, check_same_size, read_frames, read_video
 from .scale import Scale, as_scale, disc_pixel_size, find_marker
-from .silhouette import CaptureWarning, Silhouette, silhouette
+from .segment import CaptureWarning, Silhouette, silhouette
 
 __all__ = ["from_images", "from_video", "from_mesh", "from_frames", "silhouettes_of"]
 
@@ -327,7 +327,8 @@ def _orthogonal(sils, pxs, view_names, cross_section, resolution, notes):
     for a, Pv, tv in zip(alphas, P, t):  # views may differ in size: carve one by one
         hull &= carve(a[None], Pv[None], tv[None], origin, pitch, shape)
     meta = {"solid": "visual_hull", "view_names": names, "cross_section": cross_section,
-            "hull_volume_voxels": int(hull.sum()), "units_per_px": [float(x) for x in s_v]}
+            "hull_volume_voxels": int(hull.sum()), "units_per_px": [float(x) for x in s_v],
+            "projection_P": P.tolist(), "projection_t": t.tolist()}
     if cross_section == "hull":
         meta["axis_index"] = 2
         return hull, origin, pitch, meta
@@ -404,7 +405,8 @@ def _turntable(sils, pxs, angles, step_deg, axis, axis_px, direction, normalize,
     occ = carve(np.stack(alphas), P, t, origin, pitch, shape)
     meta = {"solid": "visual_hull", "turntable_axis": axis, "angles": how,
             "angles_deg": [float(x) for x in np.degrees(ang)], "normalized": bool(normalize),
-            "axial_extent_spread": spread, "axis_index": 2, "direction": int(np.sign(direction) or 1)}
+            "axial_extent_spread": spread, "axis_index": 2, "direction": int(np.sign(direction) or 1),
+            "projection_P": P.tolist(), "projection_t": t.tolist()}
     return occ, origin, pitch, meta
 
 

@@ -233,7 +233,7 @@ def find_disc(image, *, name: str = "image", min_circularity: float = 0.85):
     """
     import cv2
 
-    from .silhouette import _components, _distance, silhouette
+    from .segment import _components, _distance, silhouette
 
     d, _ = _distance(image, None, color=image.ndim == 3)
     thr, _ = cv2.threshold(d, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
