@@ -3,8 +3,11 @@
 Scene: clumps of 10 sub-spheres (radius 3 mm, centres 1 mm apart along a random
 direction) at a packing of about 30 % solid fraction in a cube whose side grows
 with the number of spheres (constant density), skin 0.5 mm.  Prints the median
-time per call (compile excluded), pairs per call, pairs/s, spheres/s and the
-scaling ratio between sizes.  Run: ``python benchmarks/bench_neighbors.py``
+time per call and the best of
+``--repeat`` calls (compile excluded; the best is the least disturbed by other
+work on a shared machine), pairs per call, pairs/s, spheres/s, and the scaling
+between sizes (computed from the best times).  Set ``NUMBA_NUM_THREADS`` to
+choose the thread count.  Run: ``python benchmarks/bench_neighbors.py``
 (``--sizes 10000 100000 --repeat 7``).
 """
 from __future__ import annotations
@@ -56,13 +59,17 @@ def main(argv=None):
             pairs, buf = find_pairs(x, r, b, args.skin, buffer=buf)
             times.append(time.perf_counter() - t)
         med = statistics.median(times)
-        rows.append((s, med))
-        print(f"S = {s:>7d} spheres: {med * 1e3:8.2f} ms/call (median of {args.repeat}), "
+        best = min(times)
+        rows.append((s, best))
+        print(f"S = {s:>7d} spheres: {med * 1e3:8.2f} ms/call (median of {args.repeat}; "
+              f"best {best * 1e3:.2f} ms), "
               f"{len(pairs):>8d} pairs, {len(pairs) / med / 1e6:7.2f} M pairs/s, "
               f"{s / med / 1e6:6.2f} M spheres/s")
     for (s0, t0_), (s1, t1) in zip(rows, rows[1:]):
-        print(f"scaling {s0} -> {s1} spheres (x{s1 / s0:.0f}): time x{t1 / t0_:.2f} "
-              f"(linear would be x{s1 / s0:.0f}; n log n x{s1 / s0 * np.log(s1) / np.log(s0):.1f})")
+        ratio = (t1 / t0_) / (s1 / s0)
+        print(f"scaling {s0} -> {s1} spheres (x{s1 / s0:.0f}): best time x{t1 / t0_:.2f}, "
+              f"{ratio:.2f} times linear ({'linear' if ratio < 1.3 else 'NOT linear'} "
+              f"within 30 %; n log n would be x{s1 / s0 * np.log(s1) / np.log(s0):.1f})")
 
 
 if __name__ == "__main__":

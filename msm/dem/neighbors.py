@@ -199,7 +199,8 @@ def pair_kernel(positions, radii, body, skin, pairs, counts):
     else:
         start = np.empty(1, np.int64)
     # pass 1: count partners j > i
-    for i in prange(s):
+    for p0 in prange(s):  # in cell order: neighbouring spheres share cache lines
+        i = order[p0]
         counts[i + 1] = _partners(i, keys, nx, ny, skeys, start, dense, order, xs, rs, bs,
                                   positions, radii, body, skin, pairs, 0, False)
     for i in range(s):
@@ -208,7 +209,8 @@ def pair_kernel(positions, radii, body, skin, pairs, counts):
     if total > pairs.shape[0]:
         return total
     # pass 2: write into own slots, then sort the few partners of i
-    for i in prange(s):
+    for p0 in prange(s):
+        i = order[p0]
         a0 = counts[i]
         w = a0 + _partners(i, keys, nx, ny, skeys, start, dense, order, xs, rs, bs,
                            positions, radii, body, skin, pairs, a0, True)
