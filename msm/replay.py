@@ -350,7 +350,7 @@ def _build_chunks(run: _Run, idx: np.ndarray, force_scale):
         chunks.append(Chunk.from_columns(base, indexes=index, columns=rr.Transform3D.columns(
             translation=v.position[idx], quaternion=quat)))
         chunks.append(_static(rr, Chunk, f"world/trajectories/{v.name}",
-                              rr.LineStrips3D([v.position[idx]], radii=[0.1 * float(radii.min())],
+                              rr.LineStrips3D([v.position[idx]], radii=[0.03 * float(radii.min())],
                                               colors=[color])))
         if v.contact_offsets is not None:
             rows, lengths = _ragged_rows(v.contact_offsets, idx)
@@ -381,7 +381,8 @@ def _build_chunks(run: _Run, idx: np.ndarray, force_scale):
                                              columns=rr.Scalars.columns(scalars=v.series[fld][idx])))
         for k, (fld, leaf) in enumerate(ENERGY_PLOTS):
             ent = f"plots/energy/{v.name}/{leaf}"
-            shade = tuple(int(c * (1.0 - 0.3 * k)) for c in color)
+            shade = (color, (40, 120, 220), (90, 90, 90))[k] if len(run.bodies) == 1 else \
+                tuple(int(c * (1.0 - 0.3 * k)) for c in color)
             chunks.append(_static(rr, Chunk, ent, rr.SeriesLines(names=[f"{v.name} {leaf}"],
                                                                  colors=[shade])))
             chunks.append(Chunk.from_columns(ent, indexes=index,
