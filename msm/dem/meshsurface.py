@@ -27,7 +27,12 @@ already kept.
 
 The surface is two-sided: the normal points from the contact point to the
 sphere centre (the face normal, oriented towards the centre, when the centre
-lies on the face).  Units: metres, world frame.
+lies on the face).  A sphere whose centre crosses a wall is therefore pushed
+out on the far side: overlaps must stay small against the radius (the
+engine's overlap guard), as everywhere in DEM.  Units: metres, world frame.
+
+Parallel over spheres with ``prange``, race free: pass 1 counts the contacts
+of each sphere, a prefix sum gives each its rows, pass 2 writes them.
 """
 from __future__ import annotations
 

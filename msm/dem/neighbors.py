@@ -7,9 +7,12 @@ spheres ``i``, ``j`` can only be closer than ``r_i + r_j + skin <= h`` if their
 cells differ by at most one in each axis.  With one empty layer of cells
 padded on every side, the three cells ``ix - 1 .. ix + 1`` of one ``(iy, iz)``
 row have consecutive keys, so the spheres of those three cells form one
-contiguous run of the sorted array: nine binary searches give all candidates
-of a sphere (the "sorted grid" of Green 2010, *Particle simulation using
-CUDA*, and jax-md's cell list, without hashing collisions).
+contiguous run of the sorted array: nine look-ups give all candidates of a
+sphere (the "sorted grid" of Green 2010, *Particle simulation using CUDA*, and
+jax-md's cell list, without hashing collisions).  A look-up is an O(1) read of
+a dense cell-start table while the grid has at most ``max(8 S, 65536)``
+cells, otherwise a binary search over the sorted keys (a body that flew far
+away makes the grid sparse, never wrong).  Memory is O(S).
 
 A pair ``(i, j)`` is reported when ``body[i] != body[j]`` and
 ``|x_i - x_j| < r_i + r_j + skin``.  Output is the pair list sorted
