@@ -219,7 +219,7 @@ def from_frames(frames: list[Frame], *, views: Views = "auto", scale=None, marke
     meta.update(extra)
     units = "m" if known else "unitless"
     if sc.known_diameter is not None:
-        f = sc.known_diameter / _diameter_across(occ, pitch, meta["axis_index"])
+        f = sc.known_diameter / meta["diameter_across_axis"]
         origin, pitch = np.asarray(origin) * f, pitch * f
         units = "m"
         meta["pixel_size_m"] = f * (unit or 1.0)
@@ -235,21 +235,6 @@ def from_frames(frames: list[Frame], *, views: Views = "auto", scale=None, marke
         for t in notes:
             warnings.warn(t, CaptureWarning, stacklevel=3)
     return Shape.from_grid(occ, origin=origin, pitch=pitch, units=units, source=source, metadata=meta)
-
-
-def _diameter_across(occ, pitch, axis_k) -> float:
-    """Largest caliper width of the solid perpendicular to object axis ``axis_k`` (grid units * pitch)."""
-    from scipy.spatial import ConvexHull
-
-    proj = occ.any(axis=axis_k)
-    pts = np.argwhere(proj).astype(float)
-    # voxel squares' corners
-    pts = (pts[:, None, :] + np.array([[-.5, -.5], [-.5, .5], [.5, -.5], [.5, .5]])[None]).reshape(-1, 2)
-    hv = pts[ConvexHull(pts).vertices]
-    th = np.linspace(0, np.pi, 360, endpoint=False)
-    d = np.stack([np.cos(th), np.sin(th)], axis=1)
-    w = np.ptp(hv @ d.T, axis=0)
-    return float(np.max(w)) * pitch
 
 
 def _single(s: Silhouette, unit, revolve_axis, resolution, notes):
@@ -272,6 +257,7 @@ def _single(s: Silhouette, unit, revolve_axis, resolution, notes):
     return occ, origin, pitch, {"solid": "revolution", "revolve_axis": ax, "axis_note": notes_ax,
                                 "axis_dir_image": [float(d[0]), float(d[1])],
                                 "volume_profile": vol, "axis_index": 2,
+                                "diameter_across_axis": float(prof[:, 2].max()),
                                 "aspect_ratio": s.aspect_ratio}
 
 
@@ -331,6 +317,7 @@ def _orthogonal(sils, pxs, view_names, cross_section, resolution, notes):
             "projection_P": P.tolist(), "projection_t": t.tolist()}
     if cross_section == "hull":
         meta["axis_index"] = 2
+        meta["diameter_across_axis"] = float(max(ext[0], ext[1]))
         return hull, origin, pitch, meta
     seen = {k: [i for i, nm in enumerate(names) if k in axis_of[nm]] for k in range(3)}
     cands = [k for k in range(3) if len(seen[k]) >= 2]
@@ -351,6 +338,7 @@ def _orthogonal(sils, pxs, view_names, cross_section, resolution, notes):
         if best is None or score > best[0]:
             best = (score, k, model)
     meta.update({"slicing_axis": "xyz"[best[1]], "axis_index": int(best[1]),
+                 "diameter_across_axis": float(max(ext[a] for a in range(3) if a != best[1])),
                  "reprojection_iou": scores, "solid": "visual_hull+elliptic_sections"})
     return best[2], origin, pitch, meta
 
@@ -405,7 +393,8 @@ def _turntable(sils, pxs, angles, step_deg, axis, axis_px, direction, normalize,
     occ = carve(np.stack(alphas), P, t, origin, pitch, shape)
     meta = {"solid": "visual_hull", "turntable_axis": axis, "angles": how,
             "angles_deg": [float(x) for x in np.degrees(ang)], "normalized": bool(normalize),
-            "axial_extent_spread": spread, "axis_index": 2, "direction": int(np.sign(direction) or 1),
+            "axial_extent_spread": spread, "axis_index": 2,
+            "diameter_across_axis": float(np.max((ed[:, 2] - ed[:, 0]) * u)), "direction": int(np.sign(direction) or 1),
             "projection_P": P.tolist(), "projection_t": t.tolist()}
     return occ, origin, pitch, meta
 
