@@ -23,7 +23,7 @@ from .timestep import step_limits
 __all__ = ["drop", "SimulationError", "prepare_drop"]
 
 G = 9.81
-CHUNK_SECONDS = 0.02
+CHUNK_SECONDS = 0.05        # simulated time per kernel call (rest is checked between calls)
 REST_WINDOW = 0.02          # s the body must stay quiet to count as resting
 MAX_OVERLAP_FRACTION = 0.5  # an overlap beyond half a sub-sphere radius stops the run
 
@@ -152,7 +152,8 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
     if duration is not None and not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a positive time (s), got {duration!r}")
     t_end = duration if duration is not None else max_duration
-    chunk = max(stride, int(math.ceil(CHUNK_SECONDS / dt / stride)) * stride)
+    chunk_s = CHUNK_SECONDS if duration is None else max(CHUNK_SECONDS, duration / 4)
+    chunk = max(stride, int(math.ceil(chunk_s / dt / stride)) * stride)
     n_total = int(math.ceil(t_end / dt - 1e-9))
     grav = prep["gravity"]
     S = body.n

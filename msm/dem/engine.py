@@ -60,50 +60,70 @@ def quat_to_matrix(q, R):
 
 
 @njit
+def _cos_sin(a):
+    """cos and sin; Taylor series to double precision for the small angles of one step."""
+    if abs(a) < 1e-3:  # the usual case; truncation below 1e-3^6 / 6! = 1.4e-21
+        a2 = a * a
+        return 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0)), a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)))
+    if abs(a) < 0.05:  # truncation below 0.05^10 / 10! = 3e-20
+        a2 = a * a
+        # multiplications by reciprocals: a division is slow and sits on the step's critical path
+        c = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (1.0 - a2 * (1.0 / 56.0))))
+        s = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * 0.05 * (1.0 - a2 * (1.0 / 42.0) * (1.0 - a2 * (1.0 / 72.0)))))
+        return c, s
+    return math.cos(a), math.sin(a)
+
+
+@njit
 def _rotate_axis(q, L, k, angle):
-    """Free rotation of the body by ``angle`` about its principal axis ``k``.
+    """Free rotation of the body by ``angle`` about its principal axis ``k`` (0, 1, 2).
 
     q <- q * (axis k, angle); the body-frame angular momentum turns the other way.
     """
-    c = math.cos(0.5 * angle)
-    s = math.sin(0.5 * angle)
+    c, s = _cos_sin(0.5 * angle)
     x, y, z, w = q[0], q[1], q[2], q[3]
+    cf = c * c - s * s
+    sf = 2.0 * s * c
     if k == 0:
         q[0] = w * s + x * c
         q[1] = y * c + z * s
         q[2] = z * c - y * s
         q[3] = w * c - x * s
+        li, lj = L[1], L[2]
+        L[1] = cf * li + sf * lj
+        L[2] = -sf * li + cf * lj
     elif k == 1:
         q[0] = x * c - z * s
         q[1] = w * s + y * c
         q[2] = z * c + x * s
         q[3] = w * c - y * s
+        li, lj = L[2], L[0]
+        L[2] = cf * li + sf * lj
+        L[0] = -sf * li + cf * lj
     else:
         q[0] = x * c + y * s
         q[1] = y * c - x * s
         q[2] = w * s + z * c
         q[3] = w * c - z * s
-    cf = c * c - s * s
-    sf = 2.0 * s * c
-    i = (k + 1) % 3
-    j = (k + 2) % 3
-    li = L[i]
-    lj = L[j]
-    L[i] = cf * li + sf * lj
-    L[j] = -sf * li + cf * lj
+        li, lj = L[0], L[1]
+        L[0] = cf * li + sf * lj
+        L[1] = -sf * li + cf * lj
 
 
 @njit
 def free_rotation(q, L, inertia, h):
     """DLM splitting for one body over time ``h``: x(h/2) y(h/2) z(h) y(h/2) x(h/2)."""
-    _rotate_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
-    _rotate_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
-    _rotate_axis(q, L, 2, h * L[2] / inertia[2])
-    _rotate_axis(q, L, 1, 0.5 * h * L[1] / inertia[1])
-    _rotate_axis(q, L, 0, 0.5 * h * L[0] / inertia[0])
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    hx = 0.5 * h / inertia[0]
+    hy = 0.5 * h / inertia[1]
+    hz = h / inertia[2]
+    _rotate_axis(q, L, 0, hx * L[0])
+    _rotate_axis(q, L, 1, hy * L[1])
+    _rotate_axis(q, L, 2, hz * L[2])
+    _rotate_axis(q, L, 1, hy * L[1])
+    _rotate_axis(q, L, 0, hx * L[0])
+    inv = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     for a in range(4):
-        q[a] /= n
+        q[a] *= inv
 
 
 @njit(inline="always")
@@ -134,16 +154,21 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
                 sph_point, out):
     """Contact forces on body ``b`` from all planes; returns nothing, fills arrays.
 
+    ``R`` (3, 3) must hold the rotation matrix of ``quat[b]`` (the caller has it).
+
     force, torque: (B, 3) world; sph_force, sph_point: (S, 3) per sub-sphere
     (force on the sphere and its last contact point); out: (8,) running
     per-body totals: [normal force, tangential x, y, z, max overlap, elastic
     energy, any contact, max overlap fraction].
     """
-    quat_to_matrix(quat[b], R)
     # angular velocity, world: R (L / I)
-    wbx = Lb[b, 0] / inertia[b, 0]
-    wby = Lb[b, 1] / inertia[b, 1]
-    wbz = Lb[b, 2] / inertia[b, 2]
+    iix = 1.0 / inertia[b, 0]
+    iiy = 1.0 / inertia[b, 1]
+    iiz = 1.0 / inertia[b, 2]
+    imass = 1.0 / mass[b]
+    wbx = Lb[b, 0] * iix
+    wby = Lb[b, 1] * iiy
+    wbz = Lb[b, 2] * iiz
     wx = R[0, 0] * wbx + R[0, 1] * wby + R[0, 2] * wbz
     wy = R[1, 0] * wbx + R[1, 1] * wby + R[1, 2] * wbz
     wz = R[2, 0] * wbx + R[2, 1] * wby + R[2, 2] * wbz
@@ -187,8 +212,7 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
             uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
             ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
-            meff = 1.0 / (1.0 / mass[b] + ubx * ubx / inertia[b, 0] + uby * uby / inertia[b, 1]
-                          + ubz * ubz / inertia[b, 2])
+            meff = 1.0 / (imass + ubx * ubx * iix + uby * uby * iiy + ubz * ubz * iiz)
             Estar = params[b, p, P_ESTAR]
             zeta = params[b, p, P_ZETA]
             fn, fe, kn = normal_force(law, d, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
@@ -284,9 +308,10 @@ def _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
 
 @njit
 def _kick(b, h, vel, Lb, mass, force, torque, gravity, R):
-    vel[b, 0] += h * (force[b, 0] / mass[b] + gravity[0])
-    vel[b, 1] += h * (force[b, 1] / mass[b] + gravity[1])
-    vel[b, 2] += h * (force[b, 2] / mass[b] + gravity[2])
+    hm = h / mass[b]
+    vel[b, 0] += hm * force[b, 0] + h * gravity[0]
+    vel[b, 1] += hm * force[b, 1] + h * gravity[1]
+    vel[b, 2] += hm * force[b, 2] + h * gravity[2]
     # torque into the body frame: R^T M
     Lb[b, 0] += h * (R[0, 0] * torque[b, 0] + R[1, 0] * torque[b, 1] + R[2, 0] * torque[b, 2])
     Lb[b, 1] += h * (R[0, 1] * torque[b, 0] + R[1, 1] * torque[b, 1] + R[2, 1] * torque[b, 2])
@@ -328,8 +353,10 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     v_half = np.empty(3)
     L_half = np.empty(3)
     nrec = 0
+    countdown = stride  # steps until the next recorded frame
     for step in range(n_steps):
         t = t0 + (step + 1) * dt
+        record = countdown == 1
         for b in range(B):
             quat_to_matrix(quat[b], R)
             _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
@@ -337,6 +364,7 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
             pos[b, 1] += dt * vel[b, 1]
             pos[b, 2] += dt * vel[b, 2]
             free_rotation(quat[b], Lb[b], inertia[b], dt)
+            quat_to_matrix(quat[b], R)  # the pose at the end of the step, for forces and kick
             for k in range(8):
                 out[k] = 0.0
             if skip_far and _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
@@ -355,7 +383,6 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                 # velocity-dependent forces see the velocity predicted at the full step
                 # (half-step velocity plus half a kick of the previous forces), which keeps
                 # the damped contact second order
-                quat_to_matrix(quat[b], R)
                 for k in range(3):
                     v_half[k] = vel[b, k]
                     L_half[k] = Lb[b, k]
@@ -366,7 +393,6 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                 for k in range(3):
                     vel[b, k] = v_half[k]
                     Lb[b, k] = L_half[k]
-            quat_to_matrix(quat[b], R)
             _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
             # ---- checks
             if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
@@ -453,7 +479,7 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                 impacts[b, int(imp_state[b, 2]), I_VOUT] = vn_now
                 impacts[b, int(imp_state[b, 2]), I_EOUT] = e_mech
             # ---- recording
-            if (step + 1) % stride == 0:
+            if record:
                 r = nrec
                 rec_pos[r, b, 0] = pos[b, 0]
                 rec_pos[r, b, 1] = pos[b, 1]
@@ -479,9 +505,12 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                         for k in range(3):
                             rec_sforce[r, s, k] = sph_force[s, k]
                             rec_spoint[r, s, k] = sph_point[s, k]
-        if (step + 1) % stride == 0:
+        if record:
             rec_time[nrec] = t
             nrec += 1
+            countdown = stride
+        else:
+            countdown -= 1
     return OK, n_steps
 
 
@@ -492,6 +521,7 @@ def compute_forces(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
     R = np.empty((3, 3))
     out = np.zeros(8)
     for b in range(pos.shape[0]):
+        quat_to_matrix(quat[b], R)
         body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                     pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,
                     sph_point, out)
