@@ -80,6 +80,72 @@ class Shape:
     def from_trimesh(cls, mesh, *, units: str = "m", source: str = "mesh", metadata=None) -> "Shape":
         return cls(mesh=mesh, units=units, source=source, metadata=dict(metadata or {}))
 
+    @classmethod
+    def from_mesh(cls, path_or_mesh, units=None, *, metadata=None) -> "Shape":
+        """A mesh solid from a file (STL, OBJ, PLY, GLB) or a trimesh, in metres.
+
+        ``units`` ("m", "cm", "mm", "in") is the mesh's length unit; when
+        absent it is inferred from the size with a warning (see
+        :func:`msm.meshio.infer_units`).  The mesh is repaired
+        (:func:`msm.meshio.prepare_mesh`); one that cannot be made
+        watertight raises ``ValueError``.
+        """
+        from .meshio import load_mesh
+
+        mesh, info = load_mesh(path_or_mesh, units=units)
+        meta = dict(metadata or {})
+        meta.update({"units_read": info["units"], "units_inferred": info.get("units_inferred", False),
+                     "warnings": info["warnings"], "repairs": info["repairs"]})
+        return cls(mesh=mesh, units="m", source=info["source"], metadata=meta)
+
+    def voxelize(self, pitch: float, *, pad: int = 1) -> "Shape":
+        """This solid as an occupancy grid of voxel edge ``pitch`` (exact inside test of voxel centres)."""
+        from .fitting.solid import Solid
+
+        if not (pitch > 0):
+            raise ValueError(f"pitch must be positive, got {pitch!r}")
+        if self.mesh is None:
+            mesh = self.to_mesh()
+        else:
+            mesh = self.mesh
+        solid = Solid(mesh)
+        origin, dims = solid.grid(float(pitch), pad=pad)
+        occ = solid.centre_occupancy(origin, dims, float(pitch))
+        return Shape.from_grid(occ, origin=origin, pitch=float(pitch), units=self.units,
+                               source=self.source, metadata=dict(self.metadata))
+
+    def contains(self, points) -> np.ndarray:
+        """(m,) bool: which ``points`` ((m, 3) float, in ``units``) lie inside the solid.
+
+        Meshes: ray parity along z (exact for a watertight mesh); grids: the
+        voxel holding the point.
+        """
+        from .fitting import _kernels as K
+
+        p = np.asarray(points, float).reshape(-1, 3)
+        if self.mesh is None:
+            idx = np.round((p - self.origin) / self.pitch).astype(int)
+            ok = np.all((idx >= 0) & (idx < np.array(self.occupancy.shape)), axis=1)
+            out = np.zeros(len(p), bool)
+            out[ok] = self.occupancy[tuple(idx[ok].T)]
+            return out
+        tris = np.ascontiguousarray(self.mesh.triangles, float)
+        out = np.zeros(len(p), bool)
+        for q, (x, y, z) in enumerate(p):
+            start, hits = K.column_hits(tris, float(x), float(y), 1.0, 1, 1)
+            out[q] = (np.searchsorted(hits, z) % 2) == 1
+        return out
+
+    def signed_distance(self, points) -> np.ndarray:
+        """(m,) float: distance to the surface, negative inside (in ``units``)."""
+        import trimesh
+
+        p = np.asarray(points, float).reshape(-1, 3)
+        mesh = self.to_mesh()
+        _, d, _ = trimesh.proximity.closest_point(mesh, p)
+        inside = Shape(mesh=mesh, units=self.units).contains(p)
+        return np.where(inside, -d, d)
+
     # ------------------------------------------------------------ queries
     @property
     def occupancy(self) -> np.ndarray:

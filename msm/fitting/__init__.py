@@ -1,0 +1,403 @@
+"""Fit a solid with overlapping spheres: ``msm.fit`` and ``msm.FitReport``.
+
+``fit(shape_or_mesh, n=10)`` returns exactly ``n`` spheres;
+``fit(shape_or_mesh, tol=0.02)`` the smallest ``n`` whose error on
+``metric`` is at most ``tol``.  Errors by metric (all dimensionless):
+
+============== ===========================================================
+``"iou"``       ``1 - IoU`` (``tol=0.02``: IoU >= 0.98)
+``"volume"``    ``|V_union / V_shape - 1|``
+``"mean_distance"`` mean symmetric surface distance / equivalent diameter
+``"hausdorff"`` Hausdorff surface distance / equivalent diameter
+``"inertia"``   worst relative error of a principal moment of inertia
+============== ===========================================================
+
+(the equivalent diameter is that of the sphere of the shape's volume, so
+``tol=0.02`` on a 70 mm apple allows 1.4 mm; it works for unit-less shapes).
+
+Methods: ``"axial"`` (Favier et al. 1999), ``"greedy"`` (inscribed balls of
+the distance transform, greedy set cover of the volume; Li, Xu & Meng 2015),
+``"optimize"`` (L-BFGS-B on a soft symmetric-difference loss, from the
+better of the other two) and ``"auto"`` (``optimize``, plus a comparison of
+starts; the report says what was used).
+
+Mass properties come from the *shape* (its exact polyhedral mass, centre of
+mass and inertia at ``density``) unless ``mass_from="spheres"``.  With
+neither ``density`` nor ``mass`` the density is that of apple flesh,
+801 kg/m^3 (``msm.materials.LIBRARY["apple"]``), and the report says so.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["fit", "FitReport", "METHODS", "METRICS"]
+
+METHODS = ("auto", "axial", "greedy", "optimize")
+METRICS = ("iou", "volume", "mean_distance", "hausdorff", "inertia")
+DEFAULT_DENSITY = 801.0  # kg/m^3, apple flesh (msm.materials.LIBRARY["apple"])
+
+
+@dataclass
+class FitReport:
+    """How well a multi-sphere model matches its shape.
+
+    Attributes
+    ----------
+    n : int, number of spheres
+    volume_ratio : float, union volume / shape volume
+    iou : float, intersection over union (exact in z, 400 columns across)
+    mean_surface_distance_mm, hausdorff_mm : float
+        Symmetric surface distances, millimetres (shape units if ``units == "unitless"``).
+    inertia_error_pct : float
+        Worst principal moment of the union against the shape, uniform density, percent.
+    method : str, what was run (for ``auto``: what it chose)
+    seconds : float, fitting time (metrics not included)
+    units : "m" or "unitless"
+    metric, tol : the tolerance asked for (None with a fixed ``n``)
+    met : bool or None, whether ``tol`` was met
+    density : float, kg/m^3 (per unit^3 for unit-less shapes)
+    mass : float, kg
+    mass_source : "shape" or "spheres"
+    eval_seconds : float, time spent on the metrics
+    tried : list of (n, error) pairs evaluated during a tolerance search
+    warnings, notes : list of str
+    """
+
+    n: int
+    volume_ratio: float
+    iou: float
+    mean_surface_distance_mm: float
+    hausdorff_mm: float
+    inertia_error_pct: float
+    method: str
+    seconds: float
+    units: str = "m"
+    metric: str = "iou"
+    tol: float | None = None
+    met: bool | None = None
+    density: float | None = None
+    mass: float | None = None
+    mass_source: str = "shape"
+    eval_seconds: float = 0.0
+    tried: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def save(self, path) -> Path:
+        import json
+
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        tmp.replace(path)
+        return path
+
+    def table(self) -> str:
+        """The report as a two-column text table."""
+        lu = "mm" if self.units == "m" else "units (unit-less shape)"
+        rows = [("spheres", f"{self.n}"), ("method", self.method),
+                ("IoU", f"{self.iou:.4f}"), ("union / shape volume", f"{self.volume_ratio:.4f}"),
+                (f"mean surface distance ({lu})", f"{self.mean_surface_distance_mm:.3f}"),
+                (f"Hausdorff distance ({lu})", f"{self.hausdorff_mm:.3f}"),
+                ("worst principal inertia error", f"{self.inertia_error_pct:.2f} %"),
+                ("mass", f"{self.mass:.6g} kg" if self.mass is not None else "-"),
+                ("density", f"{self.density:.6g} kg/m^3" if self.density is not None else "-"),
+                ("mass properties from", self.mass_source),
+                ("fit time", f"{self.seconds:.2f} s"), ("metric time", f"{self.eval_seconds:.2f} s")]
+        if self.tol is not None:
+            rows.insert(2, (f"tolerance on {self.metric}", f"{self.tol:g} ({'met' if self.met else 'NOT met'})"))
+        w = max(len(k) for k, _ in rows)
+        lines = [f"{k:<{w}}  {v}" for k, v in rows]
+        lines += [f"warning: {x}" for x in self.warnings] + [f"note: {x}" for x in self.notes]
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ input
+def _as_shape(obj, units=None):
+    from ..shape import Shape
+
+    if isinstance(obj, Shape):
+        return obj
+    if isinstance(obj, (str, Path)):
+        return Shape.from_mesh(obj, units=units)
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover
+        trimesh = None
+    if trimesh is not None and isinstance(obj, trimesh.Trimesh):
+        return Shape.from_mesh(obj, units=units)
+    raise ValueError(f"fit() takes a Shape, a trimesh.Trimesh or a mesh file path, got {type(obj).__name__}")
+
+
+def _solid_of(shape):
+    from ..meshio import prepare_mesh
+    from .solid import Solid
+
+    if shape.mesh is not None:
+        mesh = prepare_mesh(shape.mesh, what=shape.source or "mesh")
+    else:
+        mesh = shape.to_mesh()
+        if not mesh.is_watertight:
+            mesh = prepare_mesh(mesh, what="grid solid (marching cubes)")
+    if not (mesh.volume > 0):
+        raise ValueError(f"{shape.source or 'shape'}: the solid has zero volume; nothing to fit")
+    return Solid(mesh)
+
+
+# ------------------------------------------------------------------ fitting core
+class _Fitter:
+    """Fits for several n on one grid, caching the greedy order and the fits."""
+
+    def __init__(self, solid, method, target_voxels=160_000):
+        from .methods import FitGrid
+
+        self.solid = solid
+        self.method = method
+        self.grid = FitGrid(solid, target_voxels=target_voxels)
+        self._greedy = None
+        self._samples = None
+        mom = solid.inertia_principal(1.0)
+        gaps = [abs(mom[1] - mom[0]), abs(mom[2] - mom[1])]
+        self.axisymmetric = min(gaps) / mom.max() < 0.05
+        self.cache = {}
+
+    def greedy(self, n):
+        from .methods import greedy_order
+
+        if self._greedy is None or (len(self._greedy[1]) < n and self._greedy_nmax < n):
+            self._greedy_nmax = max(n, 2 * (0 if self._greedy is None else self._greedy_nmax))
+            self._greedy = greedy_order(self.grid, self._greedy_nmax)
+        c, r = self._greedy
+        c, r = c[:n], r[:n]
+        if len(r) < n:  # shape smaller than n inscribed balls: split the largest
+            c = np.concatenate([c, np.repeat(c[:1], n - len(r), axis=0)
+                                + 0.25 * np.random.default_rng(0).normal(size=(n - len(r), 3))])
+            r = np.concatenate([r, np.full(n - len(r), max(r[0] * 0.5, 0.5))])
+        return c, r
+
+    def samples(self):
+        if self._samples is None:
+            self._samples = self.grid.samples()
+        return self._samples
+
+    def iou(self, cv, rv, columns=250):
+        cw, rw = self.grid.to_world(cv, rv)
+        return _iou(self.solid, cw, rw, columns)
+
+    def fit(self, n):
+        if n in self.cache:
+            return self.cache[n]
+        from .methods import axial, axial_start, optimize
+
+        g = self.grid
+        m = self.method
+        if m == "greedy":
+            c, r = self.greedy(n)
+            label = "greedy"
+        elif m == "axial":
+            c, r = axial(g, n)
+            label = "axial"
+        else:
+            starts = {"greedy": self.greedy(n)}
+            if m == "auto" and n <= 10:
+                starts["axial"] = axial_start(g, n)
+            best = None
+            for name, (c0, r0) in starts.items():
+                c1, r1 = optimize(g, c0, r0, samples=self.samples())
+                v = self.iou(c1, r1)
+                if best is None or v > best[0]:
+                    best = (v, c1, r1, name)
+            _, c, r, name = best
+            # an n - 1 fit plus one more greedy ball must not be beaten by a worse fit
+            prev = self.cache.get(n - 1)
+            if prev is not None:
+                cp, rp = g.to_voxels(prev[0], prev[1])
+                gc, gr = self.greedy(n)
+                c2, r2 = optimize(g, np.vstack([cp, gc[-1:]]), np.concatenate([rp, gr[-1:]]),
+                                  samples=self.samples(), stages=((0.5, 40), (0.3, 60)))
+                if self.iou(c2, r2) > self.iou(c, r):
+                    c, r, name = c2, r2, f"fit for n={n - 1} plus a greedy ball"
+            label = f"optimize from {name}" if m == "optimize" else f"auto: optimize from {name}"
+        cw, rw = g.to_world(c, r)
+        self.cache[n] = (cw, rw, label)
+        return self.cache[n]
+
+
+def _iou(solid, cw, rw, columns):
+    vs, vu, vi = solid.overlap(cw, rw, columns=columns)
+    return float(vi / (vs + vu - vi))
+
+
+def _error(solid, cw, rw, metric):
+    from . import metrics as M
+
+    if metric == "iou":
+        return 1.0 - _iou(solid, cw, rw, 300)
+    if metric == "volume":
+        vs, vu, _ = solid.overlap(cw, rw, columns=300)
+        return abs(vu / vs - 1.0)
+    if metric in ("mean_distance", "hausdorff"):
+        mean, haus = M.surface_distances(solid, cw, rw, count=3000)
+        return (mean if metric == "mean_distance" else haus) / (2.0 * solid.eq_radius)
+    if metric == "inertia":
+        return M.inertia_error(solid, cw, rw)
+    raise ValueError(f"unknown metric {metric!r}; choose one of {', '.join(METRICS)}")
+
+
+def _search(fitter, tol, metric, n_max):
+    """Smallest n with error <= tol: doubling, then bisection. Returns (n, tried)."""
+    tried = {}
+
+    def err(n):
+        if n not in tried:
+            cw, rw, _ = fitter.fit(n)
+            tried[n] = _error(fitter.solid, cw, rw, metric)
+        return tried[n]
+
+    lo, n = 0, 1
+    while True:
+        if err(n) <= tol:
+            hi = n
+            break
+        lo = n
+        if n >= n_max:
+            best = min(tried, key=lambda k: (tried[k], k))
+            return best, False, tried
+        n = min(n_max, max(n + 1, int(round(n * 1.6))))
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if err(mid) <= tol:
+            hi = mid
+        else:
+            lo = mid
+    return hi, True, tried
+
+
+def fit(shape_or_mesh, *, n=None, tol=None, method="auto", metric="iou", density=None, mass=None,
+        mass_from="shape", n_max=100, units=None, name=None, target_voxels=160_000):
+    """Fit a solid with overlapping spheres.
+
+    Parameters
+    ----------
+    shape_or_mesh : Shape, trimesh.Trimesh or path
+        The solid (a mesh file is loaded with :func:`msm.meshio.load_mesh`).
+    n : int, optional
+        Exactly this many spheres.
+    tol : float, optional
+        Allowed error on ``metric`` (see the module docstring); the smallest
+        ``n <= n_max`` meeting it is returned, or, with a warning, the best
+        one found.
+    method : "auto", "axial", "greedy" or "optimize"
+    metric : "iou", "volume", "mean_distance", "hausdorff" or "inertia"
+    density : float, kg/m^3, optional
+    mass : float, kg, optional (overrides ``density``: density = mass / shape volume)
+    mass_from : "shape" or "spheres"
+        Mass properties of the source solid (default) or of the union of spheres.
+    n_max : int, the largest n a tolerance search may use
+    units : "m", "mm", "cm", "in", optional, for a mesh given without a Shape
+    name : str, optional, the model's name
+    target_voxels : int, fitting grid size (about this many voxels)
+
+    Returns
+    -------
+    model : MultiSphere
+        Spheres in the principal frame (metres; shape units when unit-less),
+        ``model.metadata["fit"]`` holds the report.
+    report : FitReport
+    """
+    from ..body import MultiSphere
+    from ..massprops import MassProperties
+    from . import metrics as M
+
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; choose one of {', '.join(METRICS)}")
+    if mass_from not in ("shape", "spheres"):
+        raise ValueError(f"mass_from must be 'shape' or 'spheres', got {mass_from!r}")
+    if (n is None) == (tol is None):
+        raise ValueError("give exactly one of n (number of spheres) or tol (allowed error)")
+    if n is not None:
+        if isinstance(n, bool) or int(n) != n or n < 1:
+            raise ValueError(f"n must be a whole number >= 1, got {n!r}")
+        n = int(n)
+    if tol is not None and not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number (e.g. 0.02 for IoU >= 0.98), got {tol!r}")
+    if int(n_max) < 1:
+        raise ValueError(f"n_max must be >= 1, got {n_max!r}")
+    for label, val in (("density", density), ("mass", mass)):
+        if val is not None and not (np.isfinite(val) and val > 0):
+            raise ValueError(f"{label} must be positive and finite, got {val!r}")
+
+    t0 = time.perf_counter()
+    shape = _as_shape(shape_or_mesh, units=units)
+    solid = _solid_of(shape)
+    fitter = _Fitter(solid, method, target_voxels=target_voxels)
+    warn = list(shape.metadata.get("warnings", []))
+    notes = []
+    met = None
+    tried = []
+    if n is not None:
+        cw, rw, label = fitter.fit(n)
+    else:
+        n_best, met, tried_d = _search(fitter, float(tol), metric, int(n_max))
+        cw, rw, label = fitter.fit(n_best)
+        tried = sorted((int(k), float(v)) for k, v in tried_d.items())
+        if not met:
+            msg = (f"tolerance {tol:g} on {metric} not met with up to {n_max} spheres; returning the best "
+                   f"found (n={n_best}, error {tried_d[n_best]:.4g}); raise n_max or loosen tol")
+            warnings.warn(msg, stacklevel=2)
+            warn.append(msg)
+    seconds = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    iou, vratio, vs, vu, vi = M.iou_volumes(solid, cw, rw, columns=400)
+    mean_d, haus = M.surface_distances(solid, cw, rw)
+    ierr = M.inertia_error(solid, cw, rw)
+    eval_s = time.perf_counter() - t1
+
+    # mass properties
+    if mass is not None:
+        rho = mass / (solid.volume if mass_from == "shape" else vu)
+        if density is not None:
+            notes.append("both mass and density given: the mass wins")
+    elif density is not None:
+        rho = float(density)
+    else:
+        rho = DEFAULT_DENSITY
+        notes.append(f"no density or mass given: used {DEFAULT_DENSITY:g} kg/m^3 (apple flesh, "
+                     "msm.materials.LIBRARY['apple'])")
+    if shape.units == "unitless":
+        notes.append("the shape has no scale (units 'unitless'): lengths are in its own units, "
+                     "distances below are not millimetres, and mass uses density per unit^3")
+    if mass_from == "shape":
+        mp = MassProperties(rho * solid.volume, solid.com, rho * solid.inertia_unit, solid.volume)
+        model = MultiSphere(cw, rw, mass_properties=mp, name=name or _name_of(shape))
+        model.mass_source = "shape"
+    else:
+        model = MultiSphere(cw, rw, density=rho, name=name or _name_of(shape))
+        model.mass_source = "spheres"
+    scale = 1000.0 if shape.units == "m" else 1.0
+    report = FitReport(n=len(rw), volume_ratio=float(vratio), iou=float(iou),
+                       mean_surface_distance_mm=mean_d * scale, hausdorff_mm=haus * scale,
+                       inertia_error_pct=100.0 * ierr, method=label, seconds=seconds,
+                       units=shape.units, metric=metric, tol=None if tol is None else float(tol), met=met,
+                       density=float(model.mass / model.volume) if model.volume else rho,
+                       mass=float(model.mass), mass_source=mass_from, eval_seconds=eval_s, tried=tried,
+                       warnings=warn, notes=notes)
+    model.metadata = {"fit": report.to_dict(), "source": shape.source, "units": shape.units,
+                      "shape_volume": solid.volume, "fit_pitch": fitter.grid.pitch}
+    return model, report
+
+
+def _name_of(shape):
+    src = shape.source or "body"
+    return Path(src).stem if ("/" in src or "." in src) else src

@@ -1,0 +1,359 @@
+"""Numba kernels for fitting: column ray parity, union-of-spheres columns, soft-IoU loss.
+
+All kernels are module-level functions of arrays and scalars (see
+``msm._jit``).  Lengths are in whatever unit the caller uses (the fitting
+code passes voxel units or metres consistently).
+
+Columns
+-------
+A *column* is a vertical line ``(x, y)``.  A closed triangle mesh cuts it in
+an even number of points; sorted, consecutive pairs are the inside intervals
+(ray parity, exact for a watertight mesh).  A ball cuts it in one interval;
+merged, the balls give the union's intervals.  Intersection and union
+lengths per column are then exact in ``z``, so volumes and IoU carry only
+the 2-D quadrature error of the ``(x, y)`` grid (the same idea as
+:mod:`msm.massprops`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .._jit import njit
+
+
+@njit
+def column_hits(tris, x0, y0, h, nx, ny):
+    """Where every column of a regular ``(x, y)`` grid crosses a triangle mesh.
+
+    Parameters
+    ----------
+    tris : (m, 3, 3) float
+        Triangle vertices.
+    x0, y0 : float
+        Position of column (0, 0).
+    h : float
+        Column spacing.
+    nx, ny : int
+
+    Returns
+    -------
+    start : (nx * ny + 1,) int64
+        CSR offsets: the hits of column ``i * ny + j`` are ``z[start[k]:start[k + 1]]``.
+    z : (total,) float
+        Sorted hit heights per column.
+    """
+    m = tris.shape[0]
+    counts = np.zeros(nx * ny + 1, np.int64)
+    start = np.zeros(nx * ny + 1, np.int64)
+    z = np.empty(0, np.float64)
+    fill = np.zeros(nx * ny, np.int64)
+    for pass_ in range(2):
+        if pass_ == 1:
+            for k in range(nx * ny):
+                start[k + 1] = start[k] + counts[k]
+            z = np.empty(start[nx * ny], np.float64)
+            fill = start[:-1].copy()
+        for t in range(m):
+            ax = tris[t, 0, 0]
+            ay = tris[t, 0, 1]
+            bx = tris[t, 1, 0]
+            by = tris[t, 1, 1]
+            cx = tris[t, 2, 0]
+            cy = tris[t, 2, 1]
+            det = (by - cy) * (ax - cx) + (cx - bx) * (ay - cy)
+            if det == 0.0:
+                continue
+            xmin = min(ax, min(bx, cx))
+            xmax = max(ax, max(bx, cx))
+            ymin = min(ay, min(by, cy))
+            ymax = max(ay, max(by, cy))
+            i0 = max(0, int(np.ceil((xmin - x0) / h)))
+            i1 = min(nx - 1, int(np.floor((xmax - x0) / h)))
+            j0 = max(0, int(np.ceil((ymin - y0) / h)))
+            j1 = min(ny - 1, int(np.floor((ymax - y0) / h)))
+            for i in range(i0, i1 + 1):
+                px = x0 + i * h
+                for j in range(j0, j1 + 1):
+                    py = y0 + j * h
+                    l1 = ((by - cy) * (px - cx) + (cx - bx) * (py - cy)) / det
+                    l2 = ((cy - ay) * (px - cx) + (ax - cx) * (py - cy)) / det
+                    l3 = 1.0 - l1 - l2
+                    # half-open rule on edges so a ray through a shared edge counts once
+                    if l1 < 0.0 or l2 < 0.0 or l3 < 0.0:
+                        continue
+                    if l1 == 0.0 or l2 == 0.0 or l3 == 0.0:
+                        # exactly on an edge: nudge decision by a fixed tie-break direction
+                        e = 1e-9 * h
+                        qx = px + e
+                        qy = py + 0.7548776662466927 * e
+                        k1 = ((by - cy) * (qx - cx) + (cx - bx) * (qy - cy)) / det
+                        k2 = ((cy - ay) * (qx - cx) + (ax - cx) * (qy - cy)) / det
+                        if k1 < 0.0 or k2 < 0.0 or 1.0 - k1 - k2 < 0.0:
+                            continue
+                    k = i * ny + j
+                    if pass_ == 0:
+                        counts[k] += 1
+                    else:
+                        z[fill[k]] = l1 * tris[t, 0, 2] + l2 * tris[t, 1, 2] + l3 * tris[t, 2, 2]
+                        fill[k] += 1
+    for k in range(nx * ny):
+        a = start[k]
+        b = start[k + 1]
+        if b - a > 1:
+            z[a:b] = np.sort(z[a:b])
+    return start, z
+
+
+@njit
+def _overlap(a0, a1, b0, b1):
+    lo = a0 if a0 > b0 else b0
+    hi = a1 if a1 < b1 else b1
+    return hi - lo if hi > lo else 0.0
+
+
+@njit
+def voxel_fractions(start, z, nx, ny, sub, z0, h, nz):
+    """Inside fraction of each voxel from sub-column hits.
+
+    The hits come from :func:`column_hits` on a grid of ``nx * sub`` by
+    ``ny * sub`` sub-columns (spacing ``h / sub``, sub-column centres inside
+    each voxel); the fraction of voxel ``(i, j, k)`` (centre height
+    ``z0 + k h``) is the mean over its ``sub**2`` sub-columns of the inside
+    length in ``[zc - h/2, zc + h/2]``, divided by ``h``.
+
+    Returns
+    -------
+    (nx, ny, nz) float32 in [0, 1]
+    """
+    out = np.zeros((nx, ny, nz), np.float32)
+    nys = ny * sub
+    w = 1.0 / (sub * sub * h)
+    for i in range(nx):
+        for j in range(ny):
+            for si in range(sub):
+                for sj in range(sub):
+                    c = (i * sub + si) * nys + (j * sub + sj)
+                    a = start[c]
+                    b = start[c + 1]
+                    npair = (b - a) // 2
+                    for p in range(npair):
+                        za = z[a + 2 * p]
+                        zb = z[a + 2 * p + 1]
+                        k0 = max(0, int(np.floor((za - z0) / h + 0.5)))
+                        k1 = min(nz - 1, int(np.floor((zb - z0) / h + 0.5)))
+                        for k in range(k0, k1 + 1):
+                            zc = z0 + k * h
+                            out[i, j, k] += _overlap(za, zb, zc - 0.5 * h, zc + 0.5 * h) * w
+    return out
+
+
+@njit
+def column_union_intervals(px, py, centers, radii, lo, hi):
+    """Merged intervals of the union of balls on the column ``(px, py)``.
+
+    ``lo`` and ``hi`` are scratch arrays of length ``n``; returns the number
+    ``m`` of merged intervals, written to ``lo[:m]``, ``hi[:m]``.
+    """
+    n = radii.shape[0]
+    m = 0
+    for s in range(n):
+        dx = px - centers[s, 0]
+        dy = py - centers[s, 1]
+        d2 = radii[s] * radii[s] - dx * dx - dy * dy
+        if d2 > 0.0:
+            half = np.sqrt(d2)
+            lo[m] = centers[s, 2] - half
+            hi[m] = centers[s, 2] + half
+            m += 1
+    if m == 0:
+        return 0
+    order = np.argsort(lo[:m])
+    a_lo = lo[:m][order]
+    a_hi = hi[:m][order]
+    k = 0
+    cur_a = a_lo[0]
+    cur_b = a_hi[0]
+    for q in range(1, m):
+        if a_lo[q] <= cur_b:
+            if a_hi[q] > cur_b:
+                cur_b = a_hi[q]
+        else:
+            lo[k] = cur_a
+            hi[k] = cur_b
+            k += 1
+            cur_a = a_lo[q]
+            cur_b = a_hi[q]
+    lo[k] = cur_a
+    hi[k] = cur_b
+    return k + 1
+
+
+@njit
+def column_overlap(start, z, x0, y0, h, nx, ny, centers, radii):
+    """Exact-in-z volumes of shape, union of balls and their intersection.
+
+    Returns (3,) float: shape volume, union volume, intersection volume
+    (midpoint rule in ``x, y`` with cell area ``h**2``).
+    """
+    n = radii.shape[0]
+    lo = np.empty(max(n, 1))
+    hi = np.empty(max(n, 1))
+    vs = 0.0
+    vu = 0.0
+    vi = 0.0
+    for i in range(nx):
+        px = x0 + i * h
+        for j in range(ny):
+            py = y0 + j * h
+            c = i * ny + j
+            a = start[c]
+            b = start[c + 1]
+            npair = (b - a) // 2
+            ls = 0.0
+            for p in range(npair):
+                ls += z[a + 2 * p + 1] - z[a + 2 * p]
+            m = column_union_intervals(px, py, centers, radii, lo, hi)
+            lu = 0.0
+            for q in range(m):
+                lu += hi[q] - lo[q]
+            li = 0.0
+            if m > 0 and npair > 0:
+                for p in range(npair):
+                    za = z[a + 2 * p]
+                    zb = z[a + 2 * p + 1]
+                    for q in range(m):
+                        li += _overlap(za, zb, lo[q], hi[q])
+            vs += ls
+            vu += lu
+            vi += li
+    area = h * h
+    return np.array([vs * area, vu * area, vi * area])
+
+
+@njit
+def soft_union_loss(params, pts, target, weight, eps, rmin):
+    """Soft symmetric-difference loss of a union of balls against a target.
+
+    The union's soft occupancy at a point is ``u = 1 - prod_i (1 - s_i)``
+    with ``s_i = sigmoid(-(|p - c_i| - r_i) / eps)`` (a "probabilistic
+    union"); the loss is ``sum_p w_p (u_p - t_p)^2``, a smooth stand-in for
+    the volume of the symmetric difference (which 1 - IoU is a monotone
+    function of, at fixed shape volume).
+
+    Parameters
+    ----------
+    params : (4 n,) float
+        ``[c_0x, c_0y, c_0z, ..., r_0, ..., r_{n-1}]``: centres then radii.
+    pts : (M, 3) float
+    target : (M,) float32 in [0, 1]
+        Inside fraction of the shape around each point.
+    weight : (M,) float
+    eps : float
+        Sigmoid width.
+    rmin : float
+        Radii below this are treated as ``rmin`` (the optimiser bounds them too).
+
+    Returns
+    -------
+    loss : float
+    grad : (4 n,) float
+    """
+    n = params.shape[0] // 4
+    grad = np.zeros(params.shape[0])
+    loss = 0.0
+    M = pts.shape[0]
+    s = np.empty(n)
+    dist = np.empty(n)
+    near = np.empty(n, np.int64)
+    cut = 6.0 * eps
+    deep = -6.0 * eps
+    for p in range(M):
+        x = pts[p, 0]
+        y = pts[p, 1]
+        zz = pts[p, 2]
+        q = 1.0  # prod (1 - s_i)
+        m = 0
+        saturated = False
+        for i in range(n):
+            dx = x - params[3 * i]
+            dy = y - params[3 * i + 1]
+            dz = zz - params[3 * i + 2]
+            r = params[3 * n + i]
+            if r < rmin:
+                r = rmin
+            d2 = dx * dx + dy * dy + dz * dz
+            rc = r + cut
+            if d2 > rc * rc:
+                continue
+            d = np.sqrt(d2)
+            sd = d - r
+            if sd < deep:
+                saturated = True  # deep inside one ball: u = 1, no gradient
+                break
+            e = np.exp(sd / eps)
+            si = 1.0 / (1.0 + e)
+            s[m] = si
+            dist[m] = d
+            near[m] = i
+            m += 1
+            q *= e * si  # 1 - s_i = e / (1 + e)
+        w = weight[p]
+        if saturated:
+            res = 1.0 - target[p]
+            loss += w * res * res
+            continue
+        u = 1.0 - q
+        res = u - target[p]
+        loss += w * res * res
+        if m == 0:
+            continue
+        g = 2.0 * w * res  # dL/du
+        for a in range(m):
+            i = near[a]
+            si = s[a]
+            # du/ds_i = prod_{j != i} (1 - s_j) = q / (1 - s_i);  ds_i/d(sd_i) = -s_i (1 - s_i) / eps
+            gsd = -g * q * si / eps
+            d = dist[a]
+            if d > 1e-12:
+                grad[3 * i] += gsd * (params[3 * i] - x) / d
+                grad[3 * i + 1] += gsd * (params[3 * i + 1] - y) / d
+                grad[3 * i + 2] += gsd * (params[3 * i + 2] - zz) / d
+            if params[3 * n + i] >= rmin:
+                grad[3 * n + i] -= gsd
+    return loss, grad
+
+
+@njit
+def ball_uncovered(covered, inside, ci, cj, ck, rv):
+    """Number of inside, not yet covered voxels within ``rv`` voxels of (ci, cj, ck)."""
+    nx, ny, nz = covered.shape
+    r2 = rv * rv
+    ir = int(np.ceil(rv))
+    cnt = 0
+    for i in range(max(0, ci - ir), min(nx, ci + ir + 1)):
+        di = (i - ci) * (i - ci)
+        for j in range(max(0, cj - ir), min(ny, cj + ir + 1)):
+            dj = di + (j - cj) * (j - cj)
+            if dj > r2:
+                continue
+            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
+                if dj + (k - ck) * (k - ck) <= r2 and inside[i, j, k] and not covered[i, j, k]:
+                    cnt += 1
+    return cnt
+
+
+@njit
+def ball_mark(covered, ci, cj, ck, rv):
+    """Mark the voxels within ``rv`` voxels of (ci, cj, ck) covered."""
+    nx, ny, nz = covered.shape
+    r2 = rv * rv
+    ir = int(np.ceil(rv))
+    for i in range(max(0, ci - ir), min(nx, ci + ir + 1)):
+        di = (i - ci) * (i - ci)
+        for j in range(max(0, cj - ir), min(ny, cj + ir + 1)):
+            dj = di + (j - cj) * (j - cj)
+            if dj > r2:
+                continue
+            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
+                if dj + (k - ck) * (k - ck) <= r2:
+                    covered[i, j, k] = True

@@ -1,0 +1,230 @@
+"""The three fitting methods: ``axial``, ``greedy`` and ``optimize``.
+
+All work on a :class:`FitGrid`: the shape's inside fractions on a voxel grid
+(exact in ``z``, see :mod:`msm.fitting.solid`) and a signed distance from
+the Euclidean distance transform.  Centres and radii are returned in the
+shape's length unit and frame.
+
+References
+----------
+* Favier, Abbaspour-Fard, Kremmer, Raji (1999), "Shape representation of
+  axi-symmetrical, non-spherical particles in discrete element simulation
+  using multi-element model particles", Eng. Computations 16(4) 467-480
+  (``axial``).
+* Li, Xu, Meng (2015), "Modeling irregular particles by the distance
+  transform", and CLUMP's Euclidean-distance-transform generator
+  (Angelidakis, Nadimi, Utili 2021, SoftwareX 15 100743) (``greedy``).
+"""
+from __future__ import annotations
+
+import contextlib
+import heapq
+
+import numpy as np
+
+from . import _kernels as K
+
+
+class FitGrid:
+    """Voxel view of a :class:`~msm.fitting.solid.Solid` used by the methods.
+
+    Parameters
+    ----------
+    solid : Solid
+    target_voxels : int
+        About this many voxels in the padded bounding box.
+    """
+
+    def __init__(self, solid, target_voxels=160_000):
+        from scipy import ndimage
+
+        self.solid = solid
+        ext = solid.bounds[1] - solid.bounds[0]
+        pitch = float(np.prod(ext + 1e-12) / target_voxels) ** (1.0 / 3.0)
+        pitch = min(pitch, solid.eq_radius / 10.0)
+        self.pitch = pitch
+        self.origin, self.dims = solid.grid(pitch, pad=4)
+        self.frac = solid.fractions(self.origin, self.dims, pitch)
+        self.inside = self.frac >= 0.5
+        if not self.inside.any():
+            raise ValueError("the shape is thinner than the fitting grid; it has almost no volume")
+        din = ndimage.distance_transform_edt(self.inside)
+        dout = ndimage.distance_transform_edt(~self.inside)
+        # signed distance to the surface in voxels, negative inside
+        self.sd = np.where(self.inside, -(din - 0.5), dout - 0.5)
+
+    def to_world(self, cv, rv):
+        return self.origin + np.asarray(cv, float) * self.pitch, np.asarray(rv, float) * self.pitch
+
+    def to_voxels(self, c, r):
+        return (np.asarray(c, float) - self.origin) / self.pitch, np.asarray(r, float) / self.pitch
+
+    def samples(self, band=3.0, far=6.0):
+        """Points, targets and weights for the optimiser (voxel units).
+
+        All voxels within ``band`` voxels of the surface; deeper inside and
+        out to ``far`` outside, every second voxel in each direction with
+        weight 8.
+        """
+        idx = np.indices(self.dims).reshape(3, -1).T
+        sd = self.sd.reshape(-1)
+        frac = self.frac.reshape(-1)
+        near = np.abs(sd) <= band
+        coarse = (idx % 2 == 0).all(axis=1) & ~near & (sd <= far)
+        keep = near | coarse
+        w = np.where(near, 1.0, 8.0)[keep]
+        return (np.ascontiguousarray(idx[keep], float), np.ascontiguousarray(frac[keep], np.float32),
+                np.ascontiguousarray(w))
+
+
+# ---------------------------------------------------------------- greedy
+def greedy_order(grid: FitGrid, n_max: int, max_candidates=6_000, seed=0):
+    """Greedy set cover by inscribed balls, largest uncovered volume first.
+
+    Every inside voxel is a candidate centre with its inscribed radius (its
+    distance to the surface); at each step the candidate whose ball covers
+    the most still-uncovered inside voxels is taken (lazy evaluation: gains
+    only shrink, so a stale gain is an upper bound).
+
+    Returns
+    -------
+    centers : (k, 3) float, voxel units;  radii : (k,) float, voxels;  k <= n_max
+    """
+    from scipy import ndimage
+
+    inside = grid.inside
+    rad = -grid.sd
+    # candidates: the medial region (voxels within half a voxel of their neighbourhood's deepest)
+    ridge = inside & (rad >= 0.5) & (rad >= ndimage.maximum_filter(rad, size=3) - 0.5)
+    cand = np.argwhere(ridge)
+    if len(cand) == 0:
+        cand = np.argwhere(inside)
+    if len(cand) > max_candidates:
+        rng = np.random.default_rng(seed)
+        r_c = rad[tuple(cand.T)]
+        order = np.argsort(-r_c)
+        top = order[: max_candidates // 4]
+        rest = rng.choice(order[max_candidates // 4:], max_candidates - len(top), replace=False)
+        cand = cand[np.concatenate([top, rest])]
+    rv = np.maximum(rad[tuple(cand.T)], 0.5)
+    covered = np.zeros(grid.dims, bool)
+    heap = [(-(4.0 / 3.0) * np.pi * r ** 3 * 1.2, q) for q, r in enumerate(rv)]
+    heapq.heapify(heap)
+    chosen = []
+    while heap and len(chosen) < n_max:
+        neg, q = heapq.heappop(heap)
+        i, j, k = (int(v) for v in cand[q])
+        gain = K.ball_uncovered(covered, inside, i, j, k, float(rv[q]))
+        if gain <= 0:
+            continue
+        if heap and gain < -heap[0][0]:
+            heapq.heappush(heap, (-gain, q))
+            continue
+        chosen.append(q)
+        K.ball_mark(covered, i, j, k, float(rv[q]))
+    return cand[chosen].astype(float), rv[chosen].astype(float)
+
+
+# ---------------------------------------------------------------- axial
+def axial(grid: FitGrid, n: int):
+    """Favier et al. (1999): ``n`` spheres centred on the long principal axis.
+
+    Centres are equally spaced on the axis through the centre of mass along
+    the principal direction of smallest moment; each radius is the
+    equivalent radius ``sqrt(A / pi)`` of the cross-section ``A`` at the
+    centre; the end centres sit one local radius in from the tips.
+
+    Returns centres (n, 3) and radii (n,) in voxel units.
+    """
+    solid = grid.solid
+    moments, axes = np.linalg.eigh(0.5 * (solid.inertia_unit + solid.inertia_unit.T))
+    a = axes[:, 0]
+    com_v = (solid.com - grid.origin) / grid.pitch
+    pts = np.argwhere(grid.inside).astype(float)
+    t = (pts - com_v) @ a
+    tmin, tmax = t.min() - 0.5, t.max() + 0.5
+    nb = max(int(np.ceil(tmax - tmin)), 1)
+    hist, edges = np.histogram(t, bins=nb, range=(tmin, tmax))
+    width = edges[1] - edges[0]
+    R = np.sqrt(hist / width / np.pi)
+    mids = 0.5 * (edges[1:] + edges[:-1])
+
+    def prof(x):
+        return np.interp(x, mids, R)
+
+    ts = next((x for x in mids if x - tmin >= prof(x)), 0.5 * (tmin + tmax))
+    te = next((x for x in mids[::-1] if tmax - x >= prof(x)), 0.5 * (tmin + tmax))
+    if n == 1 or te <= ts:
+        tk = np.full(n, 0.5 * (ts + te)) if n == 1 else np.linspace(min(ts, te), max(ts, te), n)
+    else:
+        tk = np.linspace(ts, te, n)
+    centers = com_v + tk[:, None] * a
+    radii = np.maximum(prof(tk), 0.5)
+    return centers, radii
+
+
+def axial_start(grid: FitGrid, n: int, jitter=0.3, seed=0):
+    """:func:`axial` with centres moved ``jitter`` voxels at random, so an optimiser can leave the axis."""
+    c, r = axial(grid, n)
+    return c + jitter * np.random.default_rng(seed).normal(size=c.shape), r
+
+
+# ---------------------------------------------------------------- optimize
+@contextlib.contextmanager
+def single_thread_blas():
+    """Run with one OpenBLAS thread (restored after).
+
+    L-BFGS-B makes many tiny BLAS calls; on a busy machine OpenBLAS's
+    spinning worker threads make each of them ten times slower.
+    """
+    import ctypes
+
+    saved = []
+    try:
+        with open("/proc/self/maps") as fh:
+            libs = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.rstrip().endswith(".so")}
+        for path in libs:
+            lib = ctypes.CDLL(path)
+            for suffix in ("64_", ""):
+                get = getattr(lib, f"scipy_openblas_get_num_threads{suffix}", None)
+                put = getattr(lib, f"scipy_openblas_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    saved.append((put, int(get())))
+                    put(1)
+                    break
+    except OSError:
+        pass
+    try:
+        yield
+    finally:
+        for put, k in saved:
+            put(k)
+
+
+def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 50), (0.3, 70))):
+    """Refine centres and radii by L-BFGS-B on a soft symmetric-difference loss.
+
+    See :func:`msm.fitting._kernels.soft_union_loss`.  ``stages`` lists
+    (sigmoid width in voxels, iterations): wide first for a smooth start,
+    then narrow for accuracy.
+
+    Returns centres (n, 3) and radii (n,) in voxel units.
+    """
+    from scipy.optimize import minimize
+
+    pts, tgt, w = samples if samples is not None else grid.samples()
+    n = len(radii_v)
+    x = np.concatenate([np.asarray(centers_v, float).reshape(-1), np.asarray(radii_v, float)])
+    rmin = 0.5
+    bounds = [(None, None)] * (3 * n) + [(rmin, None)] * n
+    scale = 1.0 / max(w.sum(), 1.0)
+    with single_thread_blas():
+        for eps, iters in stages:
+            def f(xx, eps=eps):
+                loss, g = K.soft_union_loss(xx, pts, tgt, w, eps, rmin)
+                return loss * scale, g * scale
+
+            res = minimize(f, x, jac=True, method="L-BFGS-B", bounds=bounds,
+                           options={"maxiter": int(iters), "maxcor": 20, "ftol": 1e-12, "gtol": 1e-10})
+            x = res.x
+    return x[: 3 * n].reshape(n, 3), x[3 * n:]

@@ -1,0 +1,76 @@
+"""Accuracy of a union of spheres against the solid it approximates.
+
+* Volumes and IoU: exact in ``z`` per column (ray parity for the mesh,
+  merged chords for the balls), midpoint rule over a fine ``(x, y)`` grid;
+  see :meth:`msm.fitting.solid.Solid.overlap`.
+* Surface distances, symmetric: from points spread over the shape's
+  surface to the union's outer surface (exact ``min_i |p - c_i| - r_i`` for
+  points outside the union; nearest outer-surface sample for points inside
+  it), and from points on the union's outer surface (sphere points inside
+  no other sphere) to the mesh (trimesh's exact closest point).
+* Inertia: worst relative error of the principal moments of the union
+  against those of the shape, both at uniform density.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..massprops import union_mass_properties
+
+
+def iou_volumes(solid, centers, radii, columns=400):
+    """(iou, union_volume / shape_volume, V_shape, V_union, V_intersection)."""
+    vs, vu, vi = solid.overlap(centers, radii, columns=columns)
+    return vi / (vs + vu - vi), vu / vs, vs, vu, vi
+
+
+def _fibonacci(k):
+    i = np.arange(k) + 0.5
+    phi = np.arccos(1 - 2 * i / k)
+    th = np.pi * (1 + 5 ** 0.5) * i
+    return np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
+
+
+def union_surface_samples(centers, radii, count=20_000):
+    """Points on the outer surface of the union of balls ((m, 3) float)."""
+    c = np.asarray(centers, float).reshape(-1, 3)
+    r = np.asarray(radii, float).reshape(-1)
+    area = r ** 2
+    ks = np.maximum((count * area / area.sum()).astype(int), 12)
+    pts = []
+    for ci, ri, k in zip(c, r, ks):
+        p = ci + ri * _fibonacci(int(k))
+        d = np.linalg.norm(p[:, None, :] - c[None], axis=2) - r[None]
+        pts.append(p[(d >= -1e-9 * ri).all(axis=1)])
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+def surface_distances(solid, centers, radii, count=8000, seed=0):
+    """Mean (symmetric) and Hausdorff surface distance, in the shape's unit."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    c = np.asarray(centers, float).reshape(-1, 3)
+    r = np.asarray(radii, float).reshape(-1)
+    ps, _ = trimesh.sample.sample_surface(solid.mesh, count, seed=seed)
+    us = union_surface_samples(c, r, count=max(4 * count, 20_000))
+    d = (np.linalg.norm(ps[:, None, :] - c[None], axis=2) - r[None]).min(axis=1)
+    inside = d < 0
+    d_su = np.abs(d)
+    if inside.any() and len(us):
+        d_su[inside] = cKDTree(us).query(ps[inside])[0]
+    rng = np.random.default_rng(seed)
+    sub = us if len(us) <= count else us[rng.choice(len(us), count, replace=False)]
+    _, d_us, _ = trimesh.proximity.closest_point(solid.mesh, sub)
+    mean = 0.5 * (float(d_su.mean()) + float(np.mean(d_us)))
+    haus = max(float(d_su.max()), float(np.max(d_us)))
+    return mean, haus
+
+
+def inertia_error(solid, centers, radii):
+    """Worst relative error (fraction) of the union's principal moments vs the shape's."""
+    mp = union_mass_properties(np.asarray(centers, float), np.asarray(radii, float), 1.0,
+                               resolution=200)
+    mu = np.linalg.eigvalsh(0.5 * (mp.inertia + mp.inertia.T))
+    ms = solid.inertia_principal(1.0)
+    return float(np.max(np.abs(mu - ms) / ms))

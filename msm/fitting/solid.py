@@ -1,0 +1,103 @@
+"""The solid as fitting sees it: a closed triangle mesh with exact column tests.
+
+:class:`Solid` wraps a watertight mesh (a grid ``Shape`` is turned into one
+by marching cubes) and answers the three questions fitting asks:
+
+* inside fractions of the voxels of a grid (for the optimiser's target),
+* exact-in-``z`` volumes of the shape, a union of balls and their
+  intersection (for IoU and the volume ratio),
+* mass properties at uniform density (trimesh's exact polyhedral integrals).
+
+Lengths are in the shape's unit (metres, or arbitrary for a unit-less shape).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels as K
+
+
+class Solid:
+    """A watertight triangle mesh prepared for fitting.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Watertight, outward normals, in the shape's length unit.
+    """
+
+    def __init__(self, mesh):
+        self.mesh = mesh
+        self.tris = np.ascontiguousarray(mesh.triangles, dtype=np.float64)
+        self.bounds = np.asarray(mesh.bounds, float)
+        self.volume = float(mesh.volume)
+        mp = mesh.mass_properties
+        self.com = np.asarray(mp.center_mass, float)
+        self.inertia_unit = np.asarray(mp.inertia, float)  # density 1, about the COM
+        self.extent = float(np.max(self.bounds[1] - self.bounds[0]))
+        self.eq_radius = float((3.0 * self.volume / (4.0 * np.pi)) ** (1.0 / 3.0))
+
+    # ------------------------------------------------------------ grids
+    def grid(self, pitch, pad=3):
+        """A voxel grid covering the shape: origin (3,), shape (nx, ny, nz)."""
+        lo = self.bounds[0] - pad * pitch
+        hi = self.bounds[1] + pad * pitch
+        dims = np.maximum(np.ceil((hi - lo) / pitch).astype(int) + 1, 1)
+        return lo, tuple(int(d) for d in dims)
+
+    def fractions(self, origin, dims, pitch, sub=3):
+        """(nx, ny, nz) float32: inside fraction of each voxel (voxel centres at origin + pitch*idx).
+
+        Exact in ``z``; ``sub x sub`` sub-columns per voxel in ``x, y``.
+        """
+        nx, ny, nz = dims
+        hs = pitch / sub
+        x0 = origin[0] - 0.5 * pitch + 0.5 * hs
+        y0 = origin[1] - 0.5 * pitch + 0.5 * hs
+        start, z = K.column_hits(self.tris, x0, y0, hs, nx * sub, ny * sub)
+        return K.voxel_fractions(start, z, nx, ny, sub, float(origin[2]), float(pitch), nz)
+
+    def centre_occupancy(self, origin, dims, pitch):
+        """(nx, ny, nz) bool: exact inside test of each voxel centre (ray parity)."""
+        nx, ny, nz = dims
+        start, z = K.column_hits(self.tris, float(origin[0]), float(origin[1]), float(pitch), nx, ny)
+        occ = np.zeros(dims, bool)
+        zc = origin[2] + pitch * np.arange(nz)
+        for c in np.flatnonzero(np.diff(start) >= 2):
+            hits = z[start[c]:start[c + 1]]
+            i, j = divmod(int(c), ny)
+            for p in range(len(hits) // 2):
+                occ[i, j] |= (zc >= hits[2 * p]) & (zc <= hits[2 * p + 1])
+        return occ
+
+    # ------------------------------------------------------------ metrics
+    def overlap(self, centers, radii, columns=400):
+        """Shape, union and intersection volumes, exact in z, ``columns`` across in x, y.
+
+        Returns (3,) float: ``V_shape, V_union, V_intersection`` (unit^3).
+        """
+        c = np.ascontiguousarray(centers, float).reshape(-1, 3)
+        r = np.ascontiguousarray(radii, float).reshape(-1)
+        blo, bhi = self.bounds
+        h = float(max(bhi[0] - blo[0], bhi[1] - blo[1])) / columns
+        excess = max(0.0, float(np.max(blo[:2] - (c[:, :2] - r[:, None]).min(axis=0))),
+                     float(np.max((c[:, :2] + r[:, None]).max(axis=0) - bhi[:2])))
+        pad = 16 * int(np.ceil((excess / h + 2) / 16))  # stable grid, so the mesh hits are reused
+        # a fixed irrational sub-cell offset keeps columns off mesh vertices
+        x0 = blo[0] - pad * h + 0.5 * h + 1e-7 * h
+        y0 = blo[1] - pad * h + 0.5 * h + 0.7548776662466927e-7 * h
+        nx = int(np.ceil((bhi[0] - blo[0]) / h)) + 2 * pad
+        ny = int(np.ceil((bhi[1] - blo[1]) / h)) + 2 * pad
+        start, z = self._hits(x0, y0, h, nx, ny)
+        return K.column_overlap(start, z, x0, y0, h, nx, ny, c, r)
+
+    def _hits(self, x0, y0, h, nx, ny):
+        key = (x0, y0, h, nx, ny)
+        cache = getattr(self, "_hit_cache", None)
+        if cache is None or cache[0] != key:
+            self._hit_cache = (key, K.column_hits(self.tris, x0, y0, h, nx, ny))
+        return self._hit_cache[1]
+
+    def inertia_principal(self, density=1.0):
+        sym = 0.5 * (self.inertia_unit + self.inertia_unit.T) * density
+        return np.linalg.eigvalsh(sym)
