@@ -1,0 +1,86 @@
+"""``msm fit``: a mesh (or frames, or a video) to a multi-sphere model."""
+from __future__ import annotations
+
+from pathlib import Path
+
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm", ".wmv")
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "fit", help="mesh / frames / video -> fewest overlapping spheres (multi-sphere JSON)",
+        description="Fit a solid with overlapping spheres: exactly --n spheres, or the fewest that meet "
+                    "--tol on --metric (tol is the allowed error: 0.02 on iou means IoU >= 0.98; for "
+                    "volume |V_union/V - 1|; for mean_distance/hausdorff the distance over the "
+                    "volume-equivalent diameter; for inertia the worst principal moment's relative error). "
+                    "MESH may be an STL/OBJ/PLY/GLB file, a folder of frames or a video (captured with "
+                    "shape_capture first).")
+    p.add_argument("mesh", metavar="MESH", help="mesh file, folder of frames or video file")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--n", type=int, help="number of spheres")
+    g.add_argument("--tol", type=float, help="allowed error on --metric (e.g. 0.02)")
+    p.add_argument("-o", "--output", required=True, help="model JSON to write")
+    p.add_argument("--method", choices=["auto", "axial", "greedy", "optimize"], default="auto")
+    p.add_argument("--metric", choices=["iou", "volume", "mean_distance", "hausdorff", "inertia"],
+                   default="iou")
+    p.add_argument("--density", type=float, help="kg/m^3 (default 801, apple flesh)")
+    p.add_argument("--mass", type=float, help="kg (sets the density from the shape's volume)")
+    p.add_argument("--mass-from", choices=["shape", "spheres"], default="shape",
+                   help="mass properties of the source shape (default) or of the union of spheres")
+    p.add_argument("--units", choices=["m", "cm", "mm", "in"], default=None,
+                   help="mesh length unit (default: inferred from the size, with a warning)")
+    p.add_argument("--n-max", type=int, default=100, help="largest n a --tol search may use")
+    p.add_argument("--report", help="also write the report as JSON here")
+    p.add_argument("--export", action="append", default=[], choices=["liggghts", "yade", "demengine"],
+                   help="also write this format next to the model (repeatable)")
+    return p
+
+
+def _shape_from_input(path: Path, units):
+    from msm.shape import Shape
+
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such mesh file, folder of frames or video")
+    if path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES + IMAGE_SUFFIXES:
+        try:
+            import shape_capture
+        except ImportError:
+            raise ValueError(f"{path}: fitting frames or a video needs the shape_capture package "
+                             "(not importable); capture a mesh with `msm capture` first") from None
+        if path.is_dir():
+            frames = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not frames:
+                raise ValueError(f"{path}: the folder holds no image frames ({', '.join(IMAGE_SUFFIXES)})")
+            shape = shape_capture.from_images(frames)
+        elif path.suffix.lower() in VIDEO_SUFFIXES:
+            shape = shape_capture.from_video(path)
+        else:
+            shape = shape_capture.from_images([path])
+        return shape
+    return Shape.from_mesh(path, units=units)
+
+
+def run(args) -> int:
+    import msm
+    from msm import export as ex
+
+    out = Path(args.output)
+    if out.parent and not out.parent.exists():
+        raise FileNotFoundError(f"{out.parent}: output folder does not exist")
+    shape = _shape_from_input(Path(args.mesh), args.units)
+    model, report = msm.fit(shape, n=args.n, tol=args.tol, method=args.method, metric=args.metric,
+                            density=args.density, mass=args.mass, mass_from=args.mass_from,
+                            n_max=args.n_max, name=Path(args.mesh).stem)
+    model.save(out)
+    written = [str(out)]
+    if args.report:
+        report.save(args.report)
+        written.append(args.report)
+    for fmt in dict.fromkeys(args.export):
+        p = ex.export(model, fmt, out.with_suffix(ex._EXT[fmt]) if fmt != "yade"
+                      else out.with_name(out.stem + ".yade.txt"))
+        written.append(str(p))
+    print(report.table())
+    print("wrote " + ", ".join(written))
+    return 0
