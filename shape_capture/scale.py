@@ -238,7 +238,7 @@ def find_disc(image, *, name: str = "image", min_circularity: float = 0.85):
     d, _ = _distance(image, None, color=image.ndim == 3)
     thr, _ = cv2.threshold(d, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     mask = (d > thr).view(np.uint8)
-    lab, areas, ids = _components(mask)
+    lab, areas, ids, _ = _components(mask)
     best = None
     for a, i in zip(areas[1:], ids[1:]):
         if a < 30:

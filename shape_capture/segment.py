@@ -140,7 +140,7 @@ def _distance(image: np.ndarray, background, color: bool) -> tuple[np.ndarray, n
     if image.ndim == 3 and not color:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if background is None:
-        bg = np.median(_border_ring(image), axis=0)
+        bg = np.median(_border_ring(image)[::2], axis=0)
     else:
         bg = np.asarray(background, float)
         if image.ndim == 3 and bg.size == 1:
@@ -149,9 +149,9 @@ def _distance(image: np.ndarray, background, color: bool) -> tuple[np.ndarray, n
             bg = np.array([bg @ [0.114, 0.587, 0.299]])
     bg = np.atleast_1d(np.round(bg)).astype(float)
     if image.ndim == 2:
-        d = cv2.absdiff(image, np.full_like(image, int(bg[0])))
+        d = cv2.absdiff(image, (float(bg[0]), 0.0, 0.0, 0.0))
     else:
-        d = cv2.absdiff(image, np.broadcast_to(bg.astype(np.uint8), image.shape).copy())
+        d = cv2.absdiff(image, (float(bg[0]), float(bg[1]), float(bg[2]), 0.0))
         c0, c1, c2 = cv2.split(d)
         d = cv2.max(cv2.max(c0, c1), c2)
     return d, bg
@@ -169,13 +169,25 @@ def _fill_holes(mask: np.ndarray) -> np.ndarray:
     return (pad | cv2.bitwise_not(ff))[1:-1, 1:-1]
 
 
+def _outer(mask: np.ndarray):
+    """Outer contours of a binary mask, largest first, with their pixel areas (Pick's estimate)."""
+    import cv2
+
+    cs, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not cs:
+        return np.zeros(0), []
+    areas = np.array([cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in cs])
+    order = np.argsort(areas)[::-1]
+    return areas[order], [cs[i] for i in order]
+
+
 def _components(mask: np.ndarray):
     import cv2
 
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA]
     order = np.argsort(areas)[::-1]
-    return lab, areas[order], order + 1
+    return lab, areas[order], order + 1, stats[1:][order, :4]
 
 
 def silhouette(image, *, method: Literal["auto", "color", "otsu", "threshold"] = "auto",
@@ -270,7 +282,7 @@ def silhouette(image, *, method: Literal["auto", "color", "otsu", "threshold"] =
         raise ValueError(f"refine must be 'morphology', 'grabcut' or 'none', got {refine!r}")
     if min_area_px is None:
         min_area_px = max(25.0, 1e-4 * h * w)
-    lab, areas, ids = _components(mask)
+    areas, conts = _outer(mask)
     if areas.size == 0 or areas[0] < min_area_px:
         big = int(areas[0]) if areas.size else 0
         raise ValueError(f"{name}: no object found (largest foreground region {big} px < "
@@ -278,36 +290,42 @@ def silhouette(image, *, method: Literal["auto", "color", "otsu", "threshold"] =
     notes = []
     n_obj = int(np.sum(areas >= max(min_area_px, second_object_frac * areas[0])))
     if n_obj > 1:
-        msg = (f"{name}: {n_obj} objects found (second largest {areas[1]} px vs {areas[0]} px); "
+        msg = (f"{name}: {n_obj} objects found (second largest {areas[1]:.0f} px vs {areas[0]:.0f} px); "
                f"kept the largest")
         if multiple == "error":
             raise ValueError(msg.replace("; kept the largest", "; put one fruit in view or crop the frame"))
         notes.append(msg)
-    mask = (lab == ids[0]).view(np.uint8)
-    mask = _fill_holes(mask) & 1
+    # work in the object's box (plus a margin for the edge band); filling the outer
+    # contour keeps the largest component and fills its holes
+    bx, by, bw, bh = cv2.boundingRect(conts[0])
+    X0, Y0 = max(bx - 2, 0), max(by - 2, 0)
+    X1, Y1 = min(bx + bw + 2, w), min(by + bh + 2, h)
+    mask = np.zeros((Y1 - Y0, X1 - X0), np.uint8)
+    cv2.drawContours(mask, conts[:1], -1, 1, thickness=-1, offset=(-X0, -Y0))
     if open_px and open_px > 1:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
         opened = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
-        lab2, areas2, ids2 = _components(opened)
+        areas2, conts2 = _outer(opened)
         if areas2.size == 0:
             raise ValueError(f"{name}: opening with open_px={open_px} removed the whole object; "
                              f"use a smaller open_px")
-        mask = (lab2 == ids2[0]).view(np.uint8)
-    if mask.all():
+        mask = np.zeros_like(mask)
+        cv2.drawContours(mask, conts2[:1], -1, 1, thickness=-1)
+    if mask.shape == (h, w) and mask.all():
         raise ValueError(f"{name}: no background left: the object fills the whole frame")
     # sub-pixel coverage: a ramp across the edge band
     k3 = np.ones((3, 3), np.uint8)
     inner = cv2.erode(mask, k3, borderType=cv2.BORDER_REPLICATE)
     outer = cv2.dilate(mask, k3)
-    ramp = d.astype(np.float32) * np.float32(0.5 / thr)
+    ramp = d[Y0:Y1, X0:X1].astype(np.float32) * np.float32(0.5 / thr)
     band_in = (mask > inner)
     band_out = (outer > mask)
-    alpha = inner.astype(np.float32)
-    alpha[band_in] = np.clip(ramp[band_in], 0.5, 1.0)
-    alpha[band_out] = np.minimum(ramp[band_out], 0.5)
-    m = cv2.moments(alpha)
+    alpha_c = inner.astype(np.float32)
+    alpha_c[band_in] = np.clip(ramp[band_in], 0.5, 1.0)
+    alpha_c[band_out] = np.minimum(ramp[band_out], 0.5)
+    m = cv2.moments(alpha_c)
     a = m["m00"]
-    cx, cy = m["m10"] / a, m["m01"] / a
+    cx, cy = m["m10"] / a + X0, m["m01"] / a + Y0
     cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / a
     ev, evec = np.linalg.eigh(cov)
     axes = evec[:, ::-1].T.copy()
@@ -318,7 +336,12 @@ def silhouette(image, *, method: Literal["auto", "color", "otsu", "threshold"] =
     lengths = 4.0 * np.sqrt(np.maximum(ev[::-1], 0.0))
     ys = np.nonzero(mask.any(axis=1))[0]
     xs = np.nonzero(mask.any(axis=0))[0]
-    bbox = (int(xs[0]), int(ys[0]), int(xs[-1]), int(ys[-1]))
+    bbox = (int(xs[0]) + X0, int(ys[0]) + Y0, int(xs[-1]) + X0, int(ys[-1]) + Y0)
+    alpha = np.zeros((h, w), np.float32)
+    alpha[Y0:Y1, X0:X1] = alpha_c
+    full = np.zeros((h, w), bool)
+    full[Y0:Y1, X0:X1] = mask.view(bool)
+    mask = full
     sides = tuple(s for s, hit in (("left", bbox[0] == 0), ("top", bbox[1] == 0),
                                    ("right", bbox[2] == w - 1), ("bottom", bbox[3] == h - 1)) if hit)
     if sides:
@@ -327,7 +350,7 @@ def silhouette(image, *, method: Literal["auto", "color", "otsu", "threshold"] =
     if warn:
         for n in notes:
             warnings.warn(n, CaptureWarning, stacklevel=2)
-    return Silhouette(mask=mask.astype(bool), alpha=alpha, area_px=float(a),
+    return Silhouette(mask=mask, alpha=alpha, area_px=float(a),
                       centroid=np.array([cx, cy]), axes=axes, axis_lengths=lengths, bbox=bbox,
                       clipped=bool(sides), clipped_sides=sides, pixel_size=pixel_size, name=name,
                       warnings=tuple(notes), threshold=float(thr), n_objects=n_obj,
