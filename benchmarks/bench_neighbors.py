@@ -7,7 +7,8 @@ time per call and the best of
 ``--repeat`` calls (compile excluded; the best is the least disturbed by other
 work on a shared machine), pairs per call, pairs/s, spheres/s, and the scaling
 between sizes (computed from the best times).  Set ``NUMBA_NUM_THREADS`` to
-choose the thread count.  Run: ``python benchmarks/bench_neighbors.py``
+choose the thread count.  Last, the sphere-mesh contact kernel
+(msm.dem.meshsurface) for 10,000 spheres over a floor of 20,000 triangles.  Run: ``python benchmarks/bench_neighbors.py``
 (``--sizes 10000 100000 --repeat 7``).
 """
 from __future__ import annotations
@@ -70,6 +71,47 @@ def main(argv=None):
         print(f"scaling {s0} -> {s1} spheres (x{s1 / s0:.0f}): best time x{t1 / t0_:.2f}, "
               f"{ratio:.2f} times linear ({'linear' if ratio < 1.3 else 'NOT linear'} "
               f"within 30 %; n log n would be x{s1 / s0 * np.log(s1) / np.log(s0):.1f})")
+    mesh_bench(repeat=args.repeat)
+
+
+def mesh_bench(n_spheres=10_000, repeat=7):
+    """Sphere-mesh contacts: a bed of spheres on a flat floor of 20,000 triangles."""
+    from msm.dem.meshsurface import MeshSurface
+
+    n = 100  # 100 x 100 squares, 2 triangles each, over 1 m x 1 m
+    xs = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    a = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
+    f = np.concatenate([np.stack([a, a + n + 1, a + n + 2], 1), np.stack([a, a + n + 2, a + 1], 1)])
+    surf = MeshSurface(v, f)
+    rng = np.random.default_rng(0)
+    r = np.full(n_spheres, 3e-3)
+    c = np.column_stack([rng.uniform(0, 1, (n_spheres, 2)), rng.uniform(0.0, 0.01, n_spheres)])
+    out = surf.contacts(c, r)
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = surf.contacts(c, r)
+        times.append(time.perf_counter() - t)
+    best = min(times)
+    print(f"mesh: {n_spheres} spheres over {surf.n_faces} triangles, grid broad phase: "
+          f"{statistics.median(times) * 1e3:.2f} ms/call (median; best {best * 1e3:.2f} ms), "
+          f"{len(out['depth'])} contacts, {n_spheres / best / 1e6:.2f} M sphere queries/s")
+    for label, fn in (("Verlet candidate build (skin 0.5 mm)",
+                       lambda: surf.candidates(c, r, 0.5e-3)),
+                      ("contacts from the candidates", None)):
+        if fn is None:
+            cand = surf.candidates(c, r, 0.5e-3)
+            fn = lambda: surf.contacts(c, r, candidates=cand)  # noqa: E731
+        fn()
+        times = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        print(f"mesh: {label}: {statistics.median(times) * 1e3:.2f} ms/call "
+              f"(median; best {min(times) * 1e3:.2f} ms)")
 
 
 if __name__ == "__main__":

@@ -187,3 +187,30 @@ def test_load_from_file_and_errors(tmp_path):
         MeshSurface(np.zeros((3, 3)), [[0, 1, 5]])
     with pytest.raises(ValueError, match="degenerate"):
         MeshSurface(np.zeros((3, 3)), [[0, 1, 2]])
+
+
+def test_verlet_candidates_give_the_same_contacts_until_a_sphere_moves_skin():
+    from msm.dem.neighbors import needs_rebuild_kernel
+
+    surf = _subdivided_box(iterations=2)
+    rng = np.random.default_rng(7)
+    n = 400
+    c = rng.uniform(-0.08, 0.08, (n, 3))
+    r = rng.uniform(0.004, 0.02, n)
+    skin = 0.004
+    cc, ct = surf.candidates(c, r, skin, capacity=3)  # overflow path too
+    # independent check of the list: exactly the triangles within r + skin (trimesh distances)
+    tri = surf.vertices[surf.faces]
+    for s in rng.choice(n, 25, replace=False):
+        q = trimesh.triangles.closest_point(tri, np.repeat(c[s][None], len(tri), 0))
+        near = np.flatnonzero(np.linalg.norm(q - c[s], axis=1) < r[s] + skin)
+        np.testing.assert_array_equal(ct[cc[s]:cc[s + 1]], near)
+    step = rng.normal(size=c.shape)
+    step *= 0.45 * skin / np.linalg.norm(step, axis=1, keepdims=True)
+    moved = c + step
+    assert not needs_rebuild_kernel(moved, c, skin)
+    a = surf.contacts(moved, r, candidates=(cc, ct))
+    b = surf.contacts(moved, r)
+    assert len(b["depth"]) > 30
+    for k in ("sphere", "kind", "index", "depth", "normal", "point", "counts"):
+        np.testing.assert_array_equal(a[k], b[k])

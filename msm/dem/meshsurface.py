@@ -44,10 +44,59 @@ from numba import prange
 from msm._jit import njit, pnjit
 
 __all__ = ["MeshSurface", "closest_point_triangle", "mesh_contacts_kernel",
+           "mesh_candidates_kernel", "mesh_contacts_from_candidates_kernel",
            "FACE", "EDGE", "VERTEX", "surface_distance"]
 
 FACE, EDGE, VERTEX = 0, 1, 2
 _MAX_CELLS = 1 << 21
+
+
+@njit
+def _cpt(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Scalar core of :func:`closest_point_triangle`: returns ``qx, qy, qz, region``."""
+    abx = bx - ax
+    aby = by - ay
+    abz = bz - az
+    acx = cx - ax
+    acy = cy - ay
+    acz = cz - az
+    apx = px - ax
+    apy = py - ay
+    apz = pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 1
+    bpx = px - bx
+    bpy = py - by
+    bpz = pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz, 4
+    cpx = px - cx
+    cpy = py - cy
+    cpz = pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 3
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, 6
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 5
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0
 
 
 @njit
@@ -68,223 +117,270 @@ def closest_point_triangle(p, a, b, c):
         0 face interior; 1, 2, 3 vertex ``a``, ``b``, ``c``; 4, 5, 6 edge
         ``ab``, ``bc``, ``ca`` (local edge 0, 1, 2).
     """
-    ab = b - a
-    ac = c - a
-    ap = p - a
-    d1 = ab[0] * ap[0] + ab[1] * ap[1] + ab[2] * ap[2]
-    d2 = ac[0] * ap[0] + ac[1] * ap[1] + ac[2] * ap[2]
-    if d1 <= 0.0 and d2 <= 0.0:
-        return a.copy(), 1
-    bp = p - b
-    d3 = ab[0] * bp[0] + ab[1] * bp[1] + ab[2] * bp[2]
-    d4 = ac[0] * bp[0] + ac[1] * bp[1] + ac[2] * bp[2]
-    if d3 >= 0.0 and d4 <= d3:
-        return b.copy(), 2
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        v = d1 / (d1 - d3)
-        return a + v * ab, 4
-    cp = p - c
-    d5 = ab[0] * cp[0] + ab[1] * cp[1] + ab[2] * cp[2]
-    d6 = ac[0] * cp[0] + ac[1] * cp[1] + ac[2] * cp[2]
-    if d6 >= 0.0 and d5 <= d6:
-        return c.copy(), 3
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        w = d2 / (d2 - d6)
-        return a + w * ac, 6
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return b + w * (c - b), 5
-    denom = 1.0 / (va + vb + vc)
-    v = vb * denom
-    w = vc * denom
-    return a + ab * v + ac * w, 0
+    qx, qy, qz, reg = _cpt(p[0], p[1], p[2], a[0], a[1], a[2], b[0], b[1], b[2],
+                           c[0], c[1], c[2])
+    q = np.empty(3)
+    q[0] = qx
+    q[1] = qy
+    q[2] = qz
+    return q, reg
 
 
 @njit
-def _dist2(a, b):
-    dx = a[0] - b[0]
-    dy = a[1] - b[1]
-    dz = a[2] - b[2]
+def _d2(ax, ay, az, bx, by, bz):
+    dx = ax - bx
+    dy = ay - by
+    dz = az - bz
     return dx * dx + dy * dy + dz * dz
 
 
 @njit
-def _snap(q, region, a, b, c, tol):
-    """Snap ``q`` onto a vertex or edge of ``abc`` when within ``tol``."""
-    tol2 = tol * tol
-    if region >= 1 and region <= 3:
-        return q, region
-    if _dist2(q, a) <= tol2:
-        return a.copy(), 1
-    if _dist2(q, b) <= tol2:
-        return b.copy(), 2
-    if _dist2(q, c) <= tol2:
-        return c.copy(), 3
-    if region >= 4:
-        return q, region
-    for k in range(3):  # face interior close to an edge: project onto it
-        if k == 0:
-            e0 = a
-            e1 = b
-        elif k == 1:
-            e0 = b
-            e1 = c
-        else:
-            e0 = c
-            e1 = a
-        d = e1 - e0
-        t = ((q[0] - e0[0]) * d[0] + (q[1] - e0[1]) * d[1] + (q[2] - e0[2]) * d[2]) / (
-            d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        if t < 0.0:
-            t = 0.0
-        elif t > 1.0:
-            t = 1.0
-        qe = e0 + t * d
-        if _dist2(q, qe) <= tol2:
-            return qe, 4 + k
-    return q, 0
+def _on_edge(qx, qy, qz, ex, ey, ez, fx, fy, fz, tol2):
+    """Projection of q on segment e-f and whether it lies within ``sqrt(tol2)``."""
+    dx = fx - ex
+    dy = fy - ey
+    dz = fz - ez
+    t = ((qx - ex) * dx + (qy - ey) * dy + (qz - ez) * dz) / (dx * dx + dy * dy + dz * dz)
+    t = min(max(t, 0.0), 1.0)
+    rx = ex + t * dx
+    ry = ey + t * dy
+    rz = ez + t * dz
+    return rx, ry, rz, _d2(qx, qy, qz, rx, ry, rz) <= tol2
 
 
 @njit
-def _sphere_contacts(s, centers, radii, vertices, faces, face_normals, face_edges,
-                     edge_nfaces, vertex_nfaces, tri_tol, grid_lo, grid_pitch, grid_n,
-                     cell_start, cell_tris, tri_cell_lo, tri_cell_hi,
-                     w, write, out_sphere, out_feature, out_depth, out_normal, out_point):
-    """Contacts of sphere ``s``; count them, and with ``write`` store from row ``w``."""
-    cx = centers[s]
-    r = radii[s]
-    r2 = r * r
-    lo = np.empty(3, np.int64)
-    hi = np.empty(3, np.int64)
-    for k in range(3):
-        a = np.int64(np.floor((cx[k] - r - grid_lo[k]) / grid_pitch))
-        b = np.int64(np.floor((cx[k] + r - grid_lo[k]) / grid_pitch))
-        if b < 0 or a >= grid_n[k]:
-            return 0
-        lo[k] = max(a, 0)
-        hi[k] = min(b, grid_n[k] - 1)
+def _snap(qx, qy, qz, region, v, ia, ib, ic, tol):
+    """Snap ``q`` onto a vertex or edge of triangle (ia, ib, ic) of ``v`` when within ``tol``."""
+    if region >= 1 and region <= 3:
+        return qx, qy, qz, region
+    tol2 = tol * tol
+    if _d2(qx, qy, qz, v[ia, 0], v[ia, 1], v[ia, 2]) <= tol2:
+        return v[ia, 0], v[ia, 1], v[ia, 2], 1
+    if _d2(qx, qy, qz, v[ib, 0], v[ib, 1], v[ib, 2]) <= tol2:
+        return v[ib, 0], v[ib, 1], v[ib, 2], 2
+    if _d2(qx, qy, qz, v[ic, 0], v[ic, 1], v[ic, 2]) <= tol2:
+        return v[ic, 0], v[ic, 1], v[ic, 2], 3
+    if region >= 4:
+        return qx, qy, qz, region
+    for k in range(3):  # face interior close to an edge: project onto it
+        e = ia if k == 0 else (ib if k == 1 else ic)
+        f = ib if k == 0 else (ic if k == 1 else ia)
+        rx, ry, rz, near = _on_edge(qx, qy, qz, v[e, 0], v[e, 1], v[e, 2],
+                                    v[f, 0], v[f, 1], v[f, 2], tol2)
+        if near:
+            return rx, ry, rz, 4 + k
+    return qx, qy, qz, 0
+
+
+# columns of the per-sphere scratch table
+_K, _I, _T, _D, _PX, _PY, _PZ, _KEEP = 0, 1, 2, 3, 4, 5, 6, 7
+
+
+@njit
+def _tri_d2(px, py, pz, vertices, faces, face_normals, t, lim2):
+    """Squared distance from p to triangle t, or ``lim2`` when its plane is already that far."""
+    ia = faces[t, 0]
+    hn = ((px - vertices[ia, 0]) * face_normals[t, 0] + (py - vertices[ia, 1]) * face_normals[t, 1]
+          + (pz - vertices[ia, 2]) * face_normals[t, 2])
+    if hn * hn >= lim2:
+        return lim2
+    ib = faces[t, 1]
+    ic = faces[t, 2]
+    qx, qy, qz, reg = _cpt(px, py, pz, vertices[ia, 0], vertices[ia, 1], vertices[ia, 2],
+                           vertices[ib, 0], vertices[ib, 1], vertices[ib, 2],
+                           vertices[ic, 0], vertices[ic, 1], vertices[ic, 2])
+    return _d2(px, py, pz, qx, qy, qz)
+
+
+@njit
+def _gather(px, py, pz, reach, vertices, faces, face_normals, grid_lo, grid_pitch, grid_n,
+            cell_start, cell_tris, tri_cell_lo, out, w0, write):
+    """Triangles closer than ``reach`` to p, each once; count, and with ``write`` store them."""
+    lo0 = np.int64(np.floor((px - reach - grid_lo[0]) / grid_pitch))
+    lo1 = np.int64(np.floor((py - reach - grid_lo[1]) / grid_pitch))
+    lo2 = np.int64(np.floor((pz - reach - grid_lo[2]) / grid_pitch))
+    hi0 = np.int64(np.floor((px + reach - grid_lo[0]) / grid_pitch))
+    hi1 = np.int64(np.floor((py + reach - grid_lo[1]) / grid_pitch))
+    hi2 = np.int64(np.floor((pz + reach - grid_lo[2]) / grid_pitch))
+    if (hi0 < 0 or hi1 < 0 or hi2 < 0 or lo0 >= grid_n[0] or lo1 >= grid_n[1]
+            or lo2 >= grid_n[2]):
+        return 0
+    lo0 = max(lo0, 0)
+    lo1 = max(lo1, 0)
+    lo2 = max(lo2, 0)
+    hi0 = min(hi0, grid_n[0] - 1)
+    hi1 = min(hi1, grid_n[1] - 1)
+    hi2 = min(hi2, grid_n[2] - 1)
     nx = grid_n[0]
     ny = grid_n[1]
-    ncand = 0
-    for iz in range(lo[2], hi[2] + 1):
-        for iy in range(lo[1], hi[1] + 1):
-            for ix in range(lo[0], hi[0] + 1):
-                cid = ix + nx * (iy + ny * iz)
-                ncand += cell_start[cid + 1] - cell_start[cid]
-    if ncand == 0:
-        return 0
-    kind = np.empty(ncand, np.int64)
-    index = np.empty(ncand, np.int64)
-    tri = np.empty(ncand, np.int64)
-    dist = np.empty(ncand)
-    pts = np.empty((ncand, 3))
+    lim2 = reach * reach
     m = 0
-    for iz in range(lo[2], hi[2] + 1):
-        for iy in range(lo[1], hi[1] + 1):
-            for ix in range(lo[0], hi[0] + 1):
+    for iz in range(lo2, hi2 + 1):
+        for iy in range(lo1, hi1 + 1):
+            for ix in range(lo0, hi0 + 1):
                 cid = ix + nx * (iy + ny * iz)
                 for p in range(cell_start[cid], cell_start[cid + 1]):
                     t = cell_tris[p]
                     # visit t once: in the lowest cell shared by t and the sphere box
-                    if (ix != max(lo[0], tri_cell_lo[t, 0]) or iy != max(lo[1], tri_cell_lo[t, 1])
-                            or iz != max(lo[2], tri_cell_lo[t, 2])):
+                    if (ix != max(lo0, tri_cell_lo[t, 0]) or iy != max(lo1, tri_cell_lo[t, 1])
+                            or iz != max(lo2, tri_cell_lo[t, 2])):
                         continue
-                    va = vertices[faces[t, 0]]
-                    vb = vertices[faces[t, 1]]
-                    vc = vertices[faces[t, 2]]
-                    q, reg = closest_point_triangle(cx, va, vb, vc)
-                    d2 = _dist2(cx, q)
-                    if d2 >= r2:
+                    if _tri_d2(px, py, pz, vertices, faces, face_normals, t, lim2) >= lim2:
                         continue
-                    q, reg = _snap(q, reg, va, vb, vc, tri_tol[t])
-                    tri[m] = t
-                    pts[m] = q
-                    dist[m] = np.sqrt(_dist2(cx, q))
-                    if reg == 0:
-                        kind[m] = 0
-                        index[m] = t
-                    elif reg <= 3:
-                        kind[m] = 2
-                        index[m] = faces[t, reg - 1]
-                    else:
-                        kind[m] = 1
-                        index[m] = face_edges[t, reg - 4]
+                    if write:
+                        out[w0 + m] = t
                     m += 1
-    # sort the results by (kind, index, triangle): deterministic, groups features
+    if write:  # ascending triangle ids: the same list whatever the grid
+        for i in range(w0 + 1, w0 + m):
+            v = out[i]
+            j = i - 1
+            while j >= w0 and out[j] > v:
+                out[j + 1] = out[j]
+                j -= 1
+            out[j + 1] = v
+    return m
+
+
+@njit
+def _sphere_contacts(s, centers, radii, tris, vertices, faces, face_normals, face_edges,
+                     edge_nfaces, vertex_nfaces, tri_tol,
+                     w0, write, out_sphere, out_feature, out_depth, out_normal, out_point):
+    """Contacts of sphere ``s`` with the candidate triangles ``tris`` (1-D int array).
+
+    Counts them, and with ``write`` stores them from row ``w0``.
+    """
+    px = centers[s, 0]
+    py = centers[s, 1]
+    pz = centers[s, 2]
+    r = radii[s]
+    r2 = r * r
+    m = 0
+    for q in range(tris.shape[0]):
+        if _tri_d2(px, py, pz, vertices, faces, face_normals, tris[q], r2) < r2:
+            m += 1
+    if m == 0:
+        return 0
+    wk = np.empty((m, 8))  # scratch rows, only for a sphere in contact
+    m = 0
+    for q in range(tris.shape[0]):
+        t = tris[q]
+        ia = faces[t, 0]
+        ib = faces[t, 1]
+        ic = faces[t, 2]
+        if _tri_d2(px, py, pz, vertices, faces, face_normals, t, r2) >= r2:
+            continue
+        qx, qy, qz, reg = _cpt(px, py, pz, vertices[ia, 0], vertices[ia, 1], vertices[ia, 2],
+                               vertices[ib, 0], vertices[ib, 1], vertices[ib, 2],
+                               vertices[ic, 0], vertices[ic, 1], vertices[ic, 2])
+        qx, qy, qz, reg = _snap(qx, qy, qz, reg, vertices, ia, ib, ic, tri_tol[t])
+        if reg == 0:
+            wk[m, _K] = 0
+            wk[m, _I] = t
+        elif reg <= 3:
+            wk[m, _K] = 2
+            wk[m, _I] = faces[t, reg - 1]
+        else:
+            wk[m, _K] = 1
+            wk[m, _I] = face_edges[t, reg - 4]
+        wk[m, _T] = t
+        wk[m, _D] = np.sqrt(_d2(px, py, pz, qx, qy, qz))
+        wk[m, _PX] = qx
+        wk[m, _PY] = qy
+        wk[m, _PZ] = qz
+        wk[m, _KEEP] = 0.0
+        m += 1
+    # sort rows by (kind, index, triangle): deterministic, groups features
+    row = np.empty(8)
     for i in range(1, m):
-        kk = kind[i]
-        ii = index[i]
-        tt = tri[i]
-        dd = dist[i]
-        q0 = pts[i, 0]
-        q1 = pts[i, 1]
-        q2 = pts[i, 2]
+        for k in range(8):
+            row[k] = wk[i, k]
         j = i - 1
-        while j >= 0 and (kind[j] > kk or (kind[j] == kk and (index[j] > ii or (
-                index[j] == ii and tri[j] > tt)))):
-            kind[j + 1] = kind[j]
-            index[j + 1] = index[j]
-            tri[j + 1] = tri[j]
-            dist[j + 1] = dist[j]
-            pts[j + 1] = pts[j]
+        while j >= 0 and (wk[j, _K] > row[_K] or (wk[j, _K] == row[_K] and (
+                wk[j, _I] > row[_I] or (wk[j, _I] == row[_I] and wk[j, _T] > row[_T])))):
+            for k in range(8):
+                wk[j + 1, k] = wk[j, k]
             j -= 1
-        kind[j + 1] = kk
-        index[j + 1] = ii
-        tri[j + 1] = tt
-        dist[j + 1] = dd
-        pts[j + 1, 0] = q0
-        pts[j + 1, 1] = q1
-        pts[j + 1, 2] = q2
-    keep = np.zeros(m, np.bool_)
+        for k in range(8):
+            wk[j + 1, k] = row[k]
     i = 0
     while i < m:
         j = i + 1
-        while j < m and kind[j] == kind[i] and index[j] == index[i]:
+        while j < m and wk[j, _K] == wk[i, _K] and wk[j, _I] == wk[i, _I]:
             j += 1
-        if kind[i] == 0:
-            keep[i] = True
-        elif kind[i] == 1:
-            keep[i] = (j - i) == edge_nfaces[index[i]]
+        kind = np.int64(wk[i, _K])
+        idx = np.int64(wk[i, _I])
+        if kind == 0:
+            ok = True
+        elif kind == 1:
+            ok = (j - i) == edge_nfaces[idx]
         else:
-            keep[i] = (j - i) == vertex_nfaces[index[i]]
+            ok = (j - i) == vertex_nfaces[idx]
+        if ok:
+            wk[i, _KEEP] = 1.0
         i = j
     c = 0
     for i in range(m):
-        if not keep[i]:
+        if wk[i, _KEEP] == 0.0:
             continue
+        tol = tri_tol[np.int64(wk[i, _T])]
         dup = False
-        for j in range(i):  # safety net: same point already kept
-            if keep[j] and _dist2(pts[i], pts[j]) <= tri_tol[tri[i]] ** 2:
+        for j in range(i):  # safety net: the same point already kept
+            if wk[j, _KEEP] != 0.0 and _d2(wk[i, _PX], wk[i, _PY], wk[i, _PZ],
+                                          wk[j, _PX], wk[j, _PY], wk[j, _PZ]) <= tol * tol:
                 dup = True
                 break
         if dup:
-            keep[i] = False
+            wk[i, _KEEP] = 0.0
             continue
         if write:
-            row = w + c
-            out_sphere[row] = s
-            out_feature[row, 0] = kind[i]
-            out_feature[row, 1] = index[i]
-            out_depth[row] = r - dist[i]
-            out_point[row] = pts[i]
-            if dist[i] > 1e-12 * r:
-                for k in range(3):
-                    out_normal[row, k] = (cx[k] - pts[i, k]) / dist[i]
-            else:  # centre on the surface: face normal towards where it came from
-                fn = face_normals[tri[i]]
-                for k in range(3):
-                    out_normal[row, k] = fn[k]
+            o = w0 + c
+            d = wk[i, _D]
+            out_sphere[o] = s
+            out_feature[o, 0] = np.int64(wk[i, _K])
+            out_feature[o, 1] = np.int64(wk[i, _I])
+            out_depth[o] = r - d
+            out_point[o, 0] = wk[i, _PX]
+            out_point[o, 1] = wk[i, _PY]
+            out_point[o, 2] = wk[i, _PZ]
+            if d > 1e-12 * r:
+                out_normal[o, 0] = (px - wk[i, _PX]) / d
+                out_normal[o, 1] = (py - wk[i, _PY]) / d
+                out_normal[o, 2] = (pz - wk[i, _PZ]) / d
+            else:  # centre on the surface: the face normal
+                t = np.int64(wk[i, _T])
+                out_normal[o, 0] = face_normals[t, 0]
+                out_normal[o, 1] = face_normals[t, 1]
+                out_normal[o, 2] = face_normals[t, 2]
         c += 1
     return c
+
+
+@njit
+def _grid_contacts(s, centers, radii, vertices, faces, face_normals, face_edges, edge_nfaces,
+                   vertex_nfaces, tri_tol, grid_lo, grid_pitch, grid_n, cell_start, cell_tris,
+                   tri_cell_lo, w0, write, out_sphere, out_feature, out_depth, out_normal,
+                   out_point):
+    px = centers[s, 0]
+    py = centers[s, 1]
+    pz = centers[s, 2]
+    r = radii[s]
+    dummy = np.empty(0, np.int64)
+    m = _gather(px, py, pz, r, vertices, faces, face_normals, grid_lo, grid_pitch, grid_n,
+                cell_start, cell_tris, tri_cell_lo, dummy, 0, False)
+    if m == 0:
+        return 0
+    tris = np.empty(m, np.int64)
+    _gather(px, py, pz, r, vertices, faces, face_normals, grid_lo, grid_pitch, grid_n,
+            cell_start, cell_tris, tri_cell_lo, tris, 0, True)
+    return _sphere_contacts(s, centers, radii, tris, vertices, faces, face_normals, face_edges,
+                            edge_nfaces, vertex_nfaces, tri_tol, w0, write, out_sphere,
+                            out_feature, out_depth, out_normal, out_point)
 
 
 @pnjit
 def mesh_contacts_kernel(centers, radii, mesh, counts, out_sphere, out_feature, out_depth,
                          out_normal, out_point):
-    """Contacts of many spheres with one triangle-mesh surface.
+    """Contacts of many spheres with one triangle-mesh surface (grid broad phase).
 
     Parameters
     ----------
@@ -318,11 +414,86 @@ def mesh_contacts_kernel(centers, radii, mesh, counts, out_sphere, out_feature, 
     s_n = centers.shape[0]
     counts[0] = 0
     for s in prange(s_n):
-        counts[s + 1] = _sphere_contacts(
+        counts[s + 1] = _grid_contacts(
             s, centers, radii, vertices, faces, face_normals, face_edges, edge_nfaces,
             vertex_nfaces, tri_tol, grid_lo, grid_pitch, grid_n, cell_start, cell_tris,
-            tri_cell_lo, tri_cell_hi, 0, False, out_sphere, out_feature, out_depth,
-            out_normal, out_point)
+            tri_cell_lo, 0, False, out_sphere, out_feature, out_depth, out_normal, out_point)
+    for s in range(s_n):
+        counts[s + 1] += counts[s]
+    total = counts[s_n]
+    if total > out_sphere.shape[0]:
+        return total
+    for s in prange(s_n):
+        _grid_contacts(
+            s, centers, radii, vertices, faces, face_normals, face_edges, edge_nfaces,
+            vertex_nfaces, tri_tol, grid_lo, grid_pitch, grid_n, cell_start, cell_tris,
+            tri_cell_lo, counts[s], True, out_sphere, out_feature, out_depth, out_normal,
+            out_point)
+    return total
+
+
+@pnjit
+def mesh_candidates_kernel(centers, radii, skin, mesh, cand_counts, cand_tris):
+    """Verlet list of sphere-triangle candidates: triangles within ``r + skin``.
+
+    Parameters
+    ----------
+    centers : (S, 3) float64, m;  radii : (S,) float64, m;  skin : float, m
+    mesh : tuple, :attr:`MeshSurface.arrays`
+    cand_counts : (S + 1,) int64, output — CSR: sphere ``i`` owns
+        ``cand_tris[cand_counts[i]:cand_counts[i + 1]]`` (ascending triangle ids)
+    cand_tris : (cap,) int64, output
+
+    Returns
+    -------
+    n : int
+        Number of candidates; ``n > cap`` is the overflow flag (nothing written).
+
+    Notes
+    -----
+    The mesh is static, so the list holds every contact as long as no sphere
+    has moved ``skin`` (use :func:`msm.dem.neighbors.needs_rebuild_kernel`,
+    which asks for ``skin / 2``, to share one rebuild rule with the pair list).
+    """
+    (vertices, faces, face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol,
+     grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo, tri_cell_hi) = mesh
+    s_n = centers.shape[0]
+    cand_counts[0] = 0
+    for s in prange(s_n):
+        cand_counts[s + 1] = _gather(centers[s, 0], centers[s, 1], centers[s, 2],
+                                     radii[s] + skin, vertices, faces, face_normals, grid_lo,
+                                     grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo,
+                                     cand_tris, 0, False)
+    for s in range(s_n):
+        cand_counts[s + 1] += cand_counts[s]
+    total = cand_counts[s_n]
+    if total > cand_tris.shape[0]:
+        return total
+    for s in prange(s_n):
+        _gather(centers[s, 0], centers[s, 1], centers[s, 2], radii[s] + skin, vertices, faces,
+                face_normals, grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo,
+                cand_tris, cand_counts[s], True)
+    return total
+
+
+@pnjit
+def mesh_contacts_from_candidates_kernel(centers, radii, mesh, cand_counts, cand_tris, counts,
+                                         out_sphere, out_feature, out_depth, out_normal,
+                                         out_point):
+    """As :func:`mesh_contacts_kernel`, but testing only the candidates of a Verlet list.
+
+    ``cand_counts (S + 1,)`` and ``cand_tris`` come from :func:`mesh_candidates_kernel`;
+    the other arguments and the return value are those of :func:`mesh_contacts_kernel`.
+    """
+    (vertices, faces, face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol,
+     grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo, tri_cell_hi) = mesh
+    s_n = centers.shape[0]
+    counts[0] = 0
+    for s in prange(s_n):
+        counts[s + 1] = _sphere_contacts(
+            s, centers, radii, cand_tris[cand_counts[s]:cand_counts[s + 1]], vertices, faces,
+            face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol, 0, False,
+            out_sphere, out_feature, out_depth, out_normal, out_point)
     for s in range(s_n):
         counts[s + 1] += counts[s]
     total = counts[s_n]
@@ -330,10 +501,9 @@ def mesh_contacts_kernel(centers, radii, mesh, counts, out_sphere, out_feature, 
         return total
     for s in prange(s_n):
         _sphere_contacts(
-            s, centers, radii, vertices, faces, face_normals, face_edges, edge_nfaces,
-            vertex_nfaces, tri_tol, grid_lo, grid_pitch, grid_n, cell_start, cell_tris,
-            tri_cell_lo, tri_cell_hi, counts[s], True, out_sphere, out_feature, out_depth,
-            out_normal, out_point)
+            s, centers, radii, cand_tris[cand_counts[s]:cand_counts[s + 1]], vertices, faces,
+            face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol, counts[s], True,
+            out_sphere, out_feature, out_depth, out_normal, out_point)
     return total
 
 
@@ -504,12 +674,43 @@ class MeshSurface:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
     # ----------------------------------------------------------------- query
-    def contacts(self, centers, radii, *, capacity=None) -> dict:
+    @staticmethod
+    def _spheres(centers, radii):
+        c = np.ascontiguousarray(np.atleast_2d(centers), dtype=np.float64)
+        r = np.ascontiguousarray(np.atleast_1d(radii), dtype=np.float64)
+        if c.shape[1:] != (3,) or r.shape != (c.shape[0],):
+            raise ValueError(f"centers (S, 3) and radii (S,) expected, got {c.shape} and {r.shape}")
+        if not (np.all(np.isfinite(c)) and np.all(r > 0)):
+            raise ValueError("sphere centres must be finite and radii positive")
+        return c, r
+
+    def candidates(self, centers, radii, skin: float, *, capacity=None):
+        """Verlet list of the triangles within ``r + skin`` of each sphere.
+
+        Returns
+        -------
+        cand_counts : (S + 1,) int64;  cand_tris : (n,) int64 (CSR, ascending per sphere)
+        """
+        c, r = self._spheres(centers, radii)
+        if not (np.isfinite(skin) and skin >= 0):
+            raise ValueError(f"skin must be a finite distance >= 0 m, got {skin!r}")
+        cap = int(capacity) if capacity is not None else max(16, 8 * c.shape[0])
+        cc = np.zeros(c.shape[0] + 1, np.int64)
+        while True:
+            tris = np.empty(cap, np.int64)
+            n = int(mesh_candidates_kernel(c, r, float(skin), self.arrays, cc, tris))
+            if n <= cap:
+                return cc, tris[:n]
+            cap = int(1.25 * n) + 16
+
+    def contacts(self, centers, radii, *, candidates=None, capacity=None) -> dict:
         """Contacts of spheres with this surface (grows the buffers on overflow).
 
         Parameters
         ----------
         centers : (S, 3) float, m;  radii : (S,) float, m
+        candidates : (cand_counts, cand_tris), optional
+            A Verlet list from :meth:`candidates`; default: the grid broad phase.
 
         Returns
         -------
@@ -517,18 +718,20 @@ class MeshSurface:
         2 vertex), ``index (n,) int64``, ``depth (n,)`` m, ``normal (n, 3)``,
         ``point (n, 3)`` m, and ``counts (S + 1,)`` (CSR by sphere).
         """
-        c = np.ascontiguousarray(np.atleast_2d(centers), dtype=np.float64)
-        r = np.ascontiguousarray(np.atleast_1d(radii), dtype=np.float64)
-        if c.shape[1:] != (3,) or r.shape != (c.shape[0],):
-            raise ValueError(f"centers (S, 3) and radii (S,) expected, got {c.shape} and {r.shape}")
-        if not (np.all(np.isfinite(c)) and np.all(r > 0)):
-            raise ValueError("sphere centres must be finite and radii positive")
+        c, r = self._spheres(centers, radii)
         cap = int(capacity) if capacity is not None else max(8, 2 * c.shape[0])
         counts = np.zeros(c.shape[0] + 1, np.int64)
         while True:
             bufs = (np.empty(cap, np.int32), np.empty((cap, 2), np.int64), np.empty(cap),
                     np.empty((cap, 3)), np.empty((cap, 3)))
-            n = int(mesh_contacts_kernel(c, r, self.arrays, counts, *bufs))
+            if candidates is None:
+                n = int(mesh_contacts_kernel(c, r, self.arrays, counts, *bufs))
+            else:
+                cc, ct = candidates
+                if len(cc) != c.shape[0] + 1:
+                    raise ValueError("candidates were built for another number of spheres")
+                n = int(mesh_contacts_from_candidates_kernel(c, r, self.arrays, cc, ct, counts,
+                                                             *bufs))
             if n <= cap:
                 break
             cap = int(1.25 * n) + 8
