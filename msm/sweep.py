@@ -414,6 +414,17 @@ def run_sweep(cases, out_dir, *, case_fn: Callable = run_case, scheduler: str | 
 
 
 # --------------------------------------------------------------- charts
+_UNITS = {"height": "m", "peak_force": "N", "contact_time": "s", "max_deformation": "m",
+          "impact_speed": "m/s", "rebound_speed": "m/s", "absorbed_energy": "J",
+          "bruise_volume": "m^3", "elapsed_s": "s"}
+
+
+def _label(name: str) -> str:
+    for key, unit in _UNITS.items():
+        if name == key or name.endswith("_" + key):
+            return f"{name} ({unit})"
+    return name
+
 def _num(v):
     try:
         f = float(v)
@@ -456,8 +467,8 @@ def chart(rows, x: str, y: str, path, *, by: str | None = None, title: str | Non
         ax.plot(ux, means, "-", color=pts.get_color())
     if cats:
         ax.set_xticks(range(len(cats)), cats)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+    ax.set_xlabel(_label(x))
+    ax.set_ylabel(_label(y))
     ax.set_title(title or f"{y} against {x}")
     ax.grid(alpha=0.3)
     if by:
