@@ -357,3 +357,69 @@ def ball_mark(covered, ci, cj, ck, rv):
             for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
                 if dj + (k - ck) * (k - ck) <= r2:
                     covered[i, j, k] = True
+
+
+@njit
+def min_union_loss(params, pts, target, weight, eps, rmin):
+    """Soft symmetric-difference loss with the exact union distance.
+
+    The union's signed distance outside is ``d(p) = min_i (|p - c_i| - r_i)``
+    (a lower bound in magnitude inside); its soft occupancy is
+    ``u = sigmoid(-d / eps)`` and the loss ``sum_p w_p (u_p - t_p)^2``.
+    Unlike a product of per-ball sigmoids this has no bias where several
+    balls meet the surface (overlaps count once, as in the true union);
+    the gradient goes to the ball nearest each point.
+
+    Parameters and returns as :func:`soft_union_loss`.
+    """
+    n = params.shape[0] // 4
+    grad = np.zeros(params.shape[0])
+    loss = 0.0
+    M = pts.shape[0]
+    cut = 6.0 * eps
+    for p in range(M):
+        x = pts[p, 0]
+        y = pts[p, 1]
+        zz = pts[p, 2]
+        best = np.inf
+        ib = -1
+        bd = 0.0
+        for i in range(n):
+            dx = x - params[3 * i]
+            dy = y - params[3 * i + 1]
+            dz = zz - params[3 * i + 2]
+            r = params[3 * n + i]
+            if r < rmin:
+                r = rmin
+            d2 = dx * dx + dy * dy + dz * dz
+            # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
+            lim = best + r
+            if lim > 0.0 and d2 >= lim * lim:
+                continue
+            d = np.sqrt(d2)
+            sd = d - r
+            if sd < best:
+                best = sd
+                ib = i
+                bd = d
+        w = weight[p]
+        if best > cut:
+            res = -target[p]
+            loss += w * res * res
+            continue
+        if best < -cut:
+            res = 1.0 - target[p]
+            loss += w * res * res
+            continue
+        u = 1.0 / (1.0 + np.exp(best / eps))
+        res = u - target[p]
+        loss += w * res * res
+        gsd = 2.0 * w * res * (-u * (1.0 - u) / eps)
+        i = ib
+        if bd > 1e-12:
+            grad[3 * i] += gsd * (params[3 * i] - x) / bd
+            grad[3 * i + 1] += gsd * (params[3 * i + 1] - y) / bd
+            grad[3 * i + 2] += gsd * (params[3 * i + 2] - zz) / bd
+        if params[3 * n + i] >= rmin:
+            grad[3 * n + i] -= gsd
+    return loss, grad

@@ -201,7 +201,7 @@ def single_thread_blas():
             put(k)
 
 
-def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 50), (0.3, 70))):
+def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 50), (0.3, 70)), loss="min"):
     """Refine centres and radii by L-BFGS-B on a soft symmetric-difference loss.
 
     See :func:`msm.fitting._kernels.soft_union_loss`.  ``stages`` lists
@@ -218,11 +218,12 @@ def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 5
     rmin = 0.5
     bounds = [(None, None)] * (3 * n) + [(rmin, None)] * n
     scale = 1.0 / max(w.sum(), 1.0)
+    kern = K.min_union_loss if loss == "min" else K.soft_union_loss
     with single_thread_blas():
         for eps, iters in stages:
             def f(xx, eps=eps):
-                loss, g = K.soft_union_loss(xx, pts, tgt, w, eps, rmin)
-                return loss * scale, g * scale
+                loss_, g = kern(xx, pts, tgt, w, eps, rmin)
+                return loss_ * scale, g * scale
 
             res = minimize(f, x, jac=True, method="L-BFGS-B", bounds=bounds,
                            options={"maxiter": int(iters), "maxcor": 20, "ftol": 1e-12, "gtol": 1e-10})

@@ -16,6 +16,11 @@ import numpy as np
 
 from . import _kernels as K
 
+# columns sit this fraction of their spacing off the grid lines, so that they
+# do not run exactly through mesh vertices and edges laid out on round numbers
+_JX = 1.3247179572447460e-6
+_JY = 0.7548776662466927e-6
+
 
 class Solid:
     """A watertight triangle mesh prepared for fitting.
@@ -52,15 +57,16 @@ class Solid:
         """
         nx, ny, nz = dims
         hs = pitch / sub
-        x0 = origin[0] - 0.5 * pitch + 0.5 * hs
-        y0 = origin[1] - 0.5 * pitch + 0.5 * hs
+        x0 = origin[0] - 0.5 * pitch + 0.5 * hs + _JX * hs
+        y0 = origin[1] - 0.5 * pitch + 0.5 * hs + _JY * hs
         start, z = K.column_hits(self.tris, x0, y0, hs, nx * sub, ny * sub)
         return K.voxel_fractions(start, z, nx, ny, sub, float(origin[2]), float(pitch), nz)
 
     def centre_occupancy(self, origin, dims, pitch):
         """(nx, ny, nz) bool: exact inside test of each voxel centre (ray parity)."""
         nx, ny, nz = dims
-        start, z = K.column_hits(self.tris, float(origin[0]), float(origin[1]), float(pitch), nx, ny)
+        start, z = K.column_hits(self.tris, float(origin[0]) + _JX * pitch, float(origin[1]) + _JY * pitch,
+                                 float(pitch), nx, ny)
         occ = np.zeros(dims, bool)
         zc = origin[2] + pitch * np.arange(nz)
         for c in np.flatnonzero(np.diff(start) >= 2):
@@ -84,8 +90,8 @@ class Solid:
                      float(np.max((c[:, :2] + r[:, None]).max(axis=0) - bhi[:2])))
         pad = 16 * int(np.ceil((excess / h + 2) / 16))  # stable grid, so the mesh hits are reused
         # a fixed irrational sub-cell offset keeps columns off mesh vertices
-        x0 = blo[0] - pad * h + 0.5 * h + 1e-7 * h
-        y0 = blo[1] - pad * h + 0.5 * h + 0.7548776662466927e-7 * h
+        x0 = blo[0] - pad * h + 0.5 * h + _JX * h
+        y0 = blo[1] - pad * h + 0.5 * h + _JY * h
         nx = int(np.ceil((bhi[0] - blo[0]) / h)) + 2 * pad
         ny = int(np.ceil((bhi[1] - blo[1]) / h)) + 2 * pad
         start, z = self._hits(x0, y0, h, nx, ny)

@@ -1,0 +1,217 @@
+"""msm.fit: analytic shapes, metrics with known answers, bad input, real scans."""
+from __future__ import annotations
+
+import math
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import msm
+from msm.fitting import shapes
+from msm.fitting import _kernels as K
+from msm.fitting.solid import Solid
+from msm.fitting import metrics as M
+from msm.shape import Shape
+
+MESHES = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "meshes")
+
+
+def _sphere_volume(r):
+    return 4.0 / 3.0 * math.pi * r ** 3
+
+
+# ------------------------------------------------------------------ kernels
+def _naive_loss(x, pts, tgt, w, eps):
+    n = len(x) // 4
+    c = x[: 3 * n].reshape(n, 3)
+    r = x[3 * n:]
+    sd = np.linalg.norm(pts[:, None] - c[None], axis=2) - r[None]
+    s = 1.0 / (1.0 + np.exp(sd / eps))
+    u = 1.0 - np.prod(1.0 - s, axis=1)
+    return float(np.sum(w * (u - tgt) ** 2))
+
+
+def test_soft_loss_matches_naive_and_its_gradient():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-3, 3, (400, 3))
+    tgt = (np.linalg.norm(pts, axis=1) < 2).astype(np.float32)
+    w = rng.uniform(0.5, 2.0, 400)
+    x = np.concatenate([rng.normal(0, 0.5, 9), [1.5, 1.2, 0.9]])
+    loss, g = K.soft_union_loss(x, pts, tgt, w, 0.5, 0.1)
+    # the kernel drops balls farther than 6 eps (sigmoid < 2.5e-3): close to the naive full sum
+    assert loss == pytest.approx(_naive_loss(x, pts, tgt, w, 0.5), rel=2e-2)
+    num = np.array([(K.soft_union_loss(x + e, pts, tgt, w, 0.5, 0.1)[0]
+                     - K.soft_union_loss(x - e, pts, tgt, w, 0.5, 0.1)[0]) / 2e-6 for e in np.eye(12) * 1e-6])
+    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-6)
+
+
+def test_ray_parity_occupancy_matches_analytic_sphere():
+    R = 1.0
+    solid = Solid(shapes.sphere(R, subdivisions=5))
+    origin, dims = solid.grid(0.05, pad=2)
+    occ = solid.centre_occupancy(origin, dims, 0.05)
+    p = origin + 0.05 * np.indices(dims).reshape(3, -1).T
+    d = np.linalg.norm(p, axis=1).reshape(dims)
+    far = np.abs(d - R) > 0.01  # the icosphere lies within 0.002 R of the sphere
+    assert np.array_equal(occ[far], (d < R)[far])
+
+
+# ------------------------------------------------------------------ metrics with known answers
+def test_metrics_sphere_inside_sphere():
+    R, r = 0.03, 0.015
+    solid = Solid(shapes.sphere(R))
+    iou, vr, vs, vu, vi = M.iou_volumes(solid, [[0, 0, 0]], [r])
+    assert vu == pytest.approx(_sphere_volume(r), rel=2e-3)
+    assert vi == pytest.approx(vu, rel=1e-9)
+    assert iou == pytest.approx(_sphere_volume(r) / solid.volume, rel=3e-3)  # 1/8
+    mean, haus = M.surface_distances(solid, [[0, 0, 0]], [r], count=2000)
+    assert mean == pytest.approx(R - r, rel=5e-3)
+    assert haus == pytest.approx(R - r, rel=5e-3)
+    assert M.inertia_error(solid, [[0, 0, 0]], [R]) < 5e-3
+
+
+def test_metrics_two_disjoint_spheres():
+    R = 0.02
+    solid = Solid(shapes.sphere(R))
+    iou, vr, vs, vu, vi = M.iou_volumes(solid, [[0.05, 0, 0]], [R])
+    assert iou == 0.0 and vi == 0.0
+    assert vr == pytest.approx(_sphere_volume(R) / solid.volume, rel=3e-3)
+    mean, haus = M.surface_distances(solid, [[0.05, 0, 0]], [R], count=2000)
+    # nearest points 0.05 - 2R = 0.01 apart, farthest 0.05 + 0 ... Hausdorff = 0.05 (antipode to nearest surface)
+    assert haus == pytest.approx(0.05, rel=5e-3)
+    assert mean > 0.01
+
+
+# ------------------------------------------------------------------ methods
+def test_sphere_gives_one_sphere():
+    R = 0.035
+    model, rep = msm.fit(shapes.sphere(R), n=1, units="m")
+    assert model.n == 1
+    assert model.radii[0] == pytest.approx(R, rel=5e-3)
+    assert np.linalg.norm(model.centers[0]) < 1e-3 * R
+    assert rep.iou > 0.99
+
+
+def test_union_of_two_spheres_is_recovered_exactly():
+    # a solid that *is* a union of 2 balls: an exact representation exists
+    pitch = 0.0005
+    xs = np.arange(-0.04, 0.04 + pitch, pitch)
+    ys = np.arange(-0.022, 0.022 + pitch, pitch)
+    X, Y, Z = np.meshgrid(xs, ys, ys, indexing="ij")
+    sdf = np.minimum(np.sqrt((X + 0.012) ** 2 + Y ** 2 + Z ** 2) - 0.02,
+                     np.sqrt((X - 0.018) ** 2 + Y ** 2 + Z ** 2) - 0.015)
+    shape = Shape.from_grid(sdf, origin=(xs[0], ys[0], ys[0]), pitch=pitch, kind="sdf")
+    model, rep = msm.fit(shape, n=2)
+    assert rep.iou > 0.99
+    assert sorted(model.radii) == pytest.approx([0.015, 0.020], rel=0.02)
+
+
+def test_capsule_with_few_spheres():
+    # capsule: radius 10 mm, 40 mm between the cap centres (long axis = body x, the smallest moment)
+    model, rep = msm.fit(shapes.capsule(0.01, 0.04), n=8, units="m")
+    assert rep.iou > 0.975
+    assert rep.volume_ratio == pytest.approx(1.0, abs=0.01)
+    assert np.all(model.radii < 0.0103) and np.all(model.radii > 0.0097)
+    assert np.sort(np.abs(model.centers[:, 0]))[-2:] == pytest.approx([0.02, 0.02], abs=1e-3)
+    assert np.all(np.abs(model.centers[:, 1:]) < 5e-4)
+
+
+def test_accuracy_does_not_drop_with_n_on_spheroids():
+    for a, b, c in [(0.045, 0.03, 0.03), (0.035, 0.035, 0.025)]:
+        mesh = shapes.spheroid(a, b, c, subdivisions=4)
+        ious = [msm.fit(mesh, n=n, units="m", target_voxels=60_000)[1].iou for n in (2, 4, 8)]
+        assert ious[0] <= ious[1] + 0.002 and ious[1] <= ious[2] + 0.002, ious
+
+
+def test_methods_and_auto_report():
+    mesh = shapes.spheroid(0.045, 0.03, 0.03, subdivisions=4)
+    res = {m: msm.fit(mesh, n=5, method=m, units="m", target_voxels=60_000)[1] for m in ("axial", "greedy", "optimize")}
+    assert res["axial"].method == "axial" and res["greedy"].method == "greedy"
+    assert res["optimize"].iou >= max(res["axial"].iou, res["greedy"].iou) - 1e-3
+    assert res["greedy"].volume_ratio < 1.0  # inscribed balls only
+    _, rep = msm.fit(mesh, n=5, units="m", target_voxels=60_000)
+    assert rep.method.startswith("auto: optimize from")
+
+
+def test_tolerance_gives_smallest_n():
+    mesh = shapes.spheroid(0.045, 0.03, 0.03, subdivisions=4)
+    model, rep = msm.fit(mesh, tol=0.03, units="m", target_voxels=60_000)
+    assert rep.met and rep.iou >= 0.97 - 1e-3
+    tried = dict(rep.tried)
+    assert tried[rep.n] <= 0.03
+    if rep.n > 1:
+        assert tried[rep.n - 1] > 0.03
+
+
+def test_unreachable_tolerance_warns_and_returns_best():
+    mesh = shapes.spheroid(0.045, 0.03, 0.03, subdivisions=4)
+    with pytest.warns(UserWarning, match="not met"):
+        model, rep = msm.fit(mesh, tol=1e-5, n_max=3, units="m", target_voxels=40_000)
+    assert rep.met is False and 1 <= rep.n <= 3 and rep.warnings
+    assert rep.iou == pytest.approx(max(1 - e for _, e in rep.tried), abs=5e-3)
+
+
+def test_mass_from_shape_and_spheres_and_default_density():
+    mesh = shapes.spheroid(0.045, 0.03, 0.03, subdivisions=4)
+    m1, r1 = msm.fit(mesh, n=3, units="m", density=1000.0, target_voxels=40_000)
+    assert m1.mass == pytest.approx(1000.0 * mesh.volume, rel=1e-9)
+    Ia = 1000.0 * mesh.volume / 5 * np.array([0.03 ** 2 + 0.03 ** 2, 0.045 ** 2 + 0.03 ** 2, 0.045 ** 2 + 0.03 ** 2])
+    np.testing.assert_allclose(m1.inertia_principal, np.sort(Ia), rtol=5e-3)
+    m2, r2 = msm.fit(mesh, n=3, units="m", density=1000.0, mass_from="spheres", target_voxels=40_000)
+    assert m2.mass == pytest.approx(1000.0 * mesh.volume * r2.volume_ratio, rel=5e-3)
+    m3, r3 = msm.fit(mesh, n=1, units="m", target_voxels=40_000)
+    assert r3.density == pytest.approx(801.0) and any("801" in s for s in r3.notes)
+    m4, _ = msm.fit(mesh, n=1, units="m", mass=0.1, target_voxels=40_000)
+    assert m4.mass == pytest.approx(0.1)
+    assert m1.metadata["fit"]["n"] == 3
+
+
+def test_unitless_grid_shape_fits():
+    ax = np.arange(-12, 13)
+    X, Y, Z = np.meshgrid(ax, ax, ax, indexing="ij")
+    occ = (X / 10.0) ** 2 + (Y / 7.0) ** 2 + (Z / 7.0) ** 2 <= 1
+    shape = Shape.from_grid(occ, pitch=1.0, units="unitless", source="images")
+    model, rep = msm.fit(shape, n=4)
+    assert rep.units == "unitless" and any("unit" in s for s in rep.notes)
+    assert rep.iou > 0.9
+    assert "units (unit-less shape)" in rep.table()
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"n": 0}, "n must be"), ({"n": 2.5}, "n must be"), ({}, "exactly one"), ({"n": 2, "tol": 0.1}, "exactly one"),
+    ({"n": 2, "method": "magic"}, "unknown method"), ({"tol": -1}, "tol must"), ({"n": 2, "density": -3}, "density"),
+])
+def test_bad_arguments(kw, match):
+    with pytest.raises(ValueError, match=match):
+        msm.fit(shapes.sphere(0.02, subdivisions=2), units="m", **kw)
+
+
+def test_bad_meshes():
+    import trimesh
+
+    with pytest.raises(ValueError, match="empty"):
+        msm.fit(trimesh.Trimesh(), n=2, units="m")
+    s = shapes.sphere(0.03, subdivisions=3)
+    z = s.triangles_center[:, 2]
+    open_mesh = trimesh.Trimesh(s.vertices, s.faces[z < 0.01], process=False)  # top cut away
+    with pytest.raises(ValueError, match="not closed"):
+        msm.fit(open_mesh, n=2, units="m")
+    flat = trimesh.Trimesh([[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0]], [[0, 1, 2], [0, 2, 1]], process=False)
+    with pytest.raises(ValueError, match="zero volume"):
+        msm.fit(flat, n=2, units="m")
+    with pytest.raises(ValueError, match="Shape, a trimesh"):
+        msm.fit(42, n=2)
+    with pytest.raises(FileNotFoundError):
+        msm.fit("/nonexistent/apple.ply", n=2)
+
+
+# ------------------------------------------------------------------ real scans (YCB replicas: shape only)
+@pytest.mark.parametrize("name", ["ycb_014_lemon", "ycb_017_orange"])
+def test_real_scans_meet_target(name):
+    path = os.path.join(MESHES, name + ".ply")
+    model, rep = msm.fit(path, n=10)
+    assert rep.iou >= 0.95, rep.table()
+    assert abs(rep.volume_ratio - 1) < 0.03
+    assert rep.inertia_error_pct < 5
