@@ -51,7 +51,7 @@ def _initial_velocity(velocity):
 
 def prepare_drop(body, height, *, surface="steel", material="apple", orientation=None,
                  contact="hertz_tsuji", dt=None, seed=None, velocity=None, angular_velocity=None,
-                 gravity=G, restitution=None, friction=None, allow_unstable_dt=False):
+                 gravity=G, restitution=None, friction=None, allow_unstable_dt=False, curvature=None):
     """Validate the inputs and build the kernel state; returns a dict (see :func:`drop`)."""
     if not isinstance(body, MultiSphere):
         raise TypeError(f"body must be an msm.MultiSphere, got {type(body).__name__}; "
@@ -68,6 +68,9 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
     q0 = _quat.as_quaternion(orientation, seed=seed)
     R0 = _quat.to_matrix(q0)
     lowest = body.lowest_point(R0)            # depth of the lowest point below the centre of mass
+    curv = _curvature_table(curvature, body)
+    if curv is not None and curv.point is not None:  # the true shape's lowest point decides
+        lowest = max(lowest, curv.support(R0.T @ np.array([0.0, 0.0, -1.0])))
     pos0 = np.array([0.0, 0.0, height + lowest])
     v0 = _initial_velocity(velocity)
     w0 = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, float).reshape(3)
@@ -78,7 +81,10 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
         _, _, tc = _contact.hertz_peak(body.mass, max(speed, 0.05), pr.effective_modulus,
                                        float(body.radii.max()))
         k_lin = body.mass * (math.pi / tc) ** 2
-    lim = step_limits(meff_min=meff, radii=np.unique(body.radii), E_star=pr.effective_modulus,
+    radii = np.unique(body.radii)
+    if curv is not None:  # the merged contact's radius is the stiffest one it can meet
+        radii = np.unique(np.r_[radii, curv.r_eff.max()])
+    lim = step_limits(meff_min=meff, radii=radii, E_star=pr.effective_modulus,
                       G_star=pr.effective_shear_modulus if pr.friction > 0 else 0.0, zeta=zeta,
                       speed=speed, density=mat.density, shear_modulus=mat.shear_modulus,
                       poisson=mat.poisson_ratio, law=contact, k_linear=k_lin)
@@ -92,18 +98,44 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
             f"(Hertz contact time {lim.contact_time:.3g} s); use dt <= {lim.critical:.3g} s, or dt=None "
             f"for the automatic {lim.automatic:.3g} s (pass allow_unstable_dt=True to run anyway)")
     state = flatten_bodies([body], [pos0], [q0], [v0], [w0], n_planes=1)
+    if curv is not None and curv.point is not None:  # the true shape may reach past the spheres
+        state["bound_r"][0] = max(state["bound_r"][0], float(np.linalg.norm(curv.point, axis=-1).max()))
     state["params"] = contact_params([[pr]], [[zeta]], None if k_lin is None else [[k_lin]])
     state["pl_point"] = np.zeros((1, 3))
     state["pl_normal"] = np.array([[0.0, 0.0, 1.0]])
     return {"state": state, "law": law, "dt": float(dt), "limits": lim, "pair": pr, "zeta": zeta,
             "material": mat, "surface": surf, "gravity": np.array([0.0, 0.0, -gravity]),
-            "speed": speed, "q0": q0, "k_linear": k_lin}
+            "speed": speed, "q0": q0, "k_linear": k_lin, "curvature": curv}
+
+
+def _curvature_table(curvature, body):
+    """None, or the ContactCurvature that ``curvature=`` asks for (see :func:`drop`)."""
+    from .curvature import ContactCurvature
+
+    if curvature is None or curvature is False:
+        return None
+    if isinstance(curvature, ContactCurvature):
+        return curvature
+    if curvature is True:
+        stored = body.metadata.get("contact_curvature") if isinstance(body.metadata, dict) else None
+        if stored is None:
+            raise ValueError("curvature=True needs a curvature table on the body "
+                             "(body.metadata['contact_curvature'], set by ContactCurvature.attach or "
+                             "msm.studies.fit_for_drop); or pass curvature=MESH_OR_SHAPE, or a "
+                             "msm.dem.curvature.ContactCurvature")
+        return ContactCurvature.from_dict(stored)
+    if curvature == "spheres":
+        return ContactCurvature.from_body(body)
+    if isinstance(curvature, str) or hasattr(curvature, "vertices") or hasattr(curvature, "to_mesh"):
+        return ContactCurvature.from_mesh(curvature, body)
+    raise ValueError(f"curvature={curvature!r}: give None, True, 'spheres', a mesh (trimesh, msm.Shape "
+                     "or path) in the body's fitting frame, or a ContactCurvature")
 
 
 def drop(body, height, *, surface="steel", material="apple", orientation=None, contact="hertz_tsuji",
          dt=None, duration=None, record_every=None, seed=None, velocity=None, angular_velocity=None,
          gravity=G, restitution=None, friction=None, record_contacts=False, max_duration=5.0,
-         allow_unstable_dt=False, skip_far=True) -> DropResult:
+         allow_unstable_dt=False, skip_far=True, curvature=None) -> DropResult:
     """Drop a multi-sphere body onto a horizontal plane and simulate every bounce.
 
     Parameters
@@ -134,6 +166,17 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
         Override the pair's coefficients.
     record_contacts : bool
         Also record per-sub-sphere contact forces and points.
+    allow_unstable_dt : bool
+        Run a ``dt`` above the stable limit anyway (blow-ups are still detected).
+    skip_far : bool
+        Skip the sub-spheres while the bounding sphere is clear of the plane (exact).
+    curvature : None, True, "spheres", mesh / Shape / path, or ContactCurvature
+        The multi-sphere correction (:mod:`msm.dem.curvature`): merge the
+        simultaneous sub-sphere contacts with the plane into one Hertz contact
+        with the equivalent radius of the *true* shape at the contact.  ``True``
+        uses the table stored on the body (``ContactCurvature.attach``); a mesh
+        is the shape the body was fitted to (its frame); ``"spheres"`` the union
+        of the body's own spheres.  None: every sub-sphere is its own contact.
 
     Returns
     -------
@@ -142,7 +185,7 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
     prep = prepare_drop(body, height, surface=surface, material=material, orientation=orientation,
                         contact=contact, dt=dt, seed=seed, velocity=velocity,
                         angular_velocity=angular_velocity, gravity=gravity, restitution=restitution,
-                        friction=friction, allow_unstable_dt=allow_unstable_dt)
+                        friction=friction, allow_unstable_dt=allow_unstable_dt, curvature=curvature)
     st, dt, lim = prep["state"], prep["dt"], prep["limits"]
     if record_every is None:
         record_every = lim.contact_time / 25.0
@@ -159,10 +202,16 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
     S = body.n
     gap_steps = max(3, int(round(1e-4 / dt)))  # a separation shorter than 0.1 ms does not end an impact
 
-    _engine.compute_forces(prep["law"], st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"],
-                           st["inertia"], st["sph_first"], st["sph_off"], st["sph_rad"],
-                           st["pl_point"], st["pl_normal"], st["params"], st["shear"], st["force"],
-                           st["torque"], st["sph_force"], st["sph_point"])
+    curv = prep["curvature"]
+    merge = curv is not None
+    curv_grid = curv.kernel_table()[None] if merge else np.zeros((1, 1, 2, 2))
+    forces = _engine.compute_forces_merged if merge else _engine.compute_forces
+    curv_state = np.zeros((1, 1))  # radius of the open merged contact (m), 0 = none
+    extra = (curv_grid, curv_state) if merge else ()
+    forces(prep["law"], st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"],
+           st["inertia"], st["sph_first"], st["sph_off"], st["sph_rad"],
+           st["pl_point"], st["pl_normal"], st["params"], st["shear"], st["force"],
+           st["torque"], st["sph_force"], st["sph_point"], *extra)
     ke0 = float(_engine.kinetic_energy(0, st["vel"], st["Lb"], st["mass"], st["inertia"]))
     e_budget = ke0 + body.mass * float(np.linalg.norm(grav)) * (height + body.bounding_radius)
     st["imp_state"][0, 4] = st["vel"][0, 2]
@@ -200,7 +249,7 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
             st["sph_force"], st["sph_point"], MAX_OVERLAP_FRACTION, gap_steps, st["imp_state"],
             st["impacts"], st["n_impacts"], st["pe_ref"], rec["time"], rec["pos"], rec["quat"],
             rec["vel"], rec["w"], rec["fn"], rec["ft"], rec["de"], rec["ke"], rec["el"], rec["pe"],
-            sf, sp, record_contacts, skip_far)
+            sf, sp, record_contacts, skip_far, merge, curv_grid, curv_state)
         if status == _engine.BLOWUP_NAN:
             raise SimulationError(f"the integration blew up (NaN) at t = {t + steps * dt:.4g} s with "
                                   f"dt = {dt:.3g} s; use a smaller dt (stable limit {lim.critical:.3g} s)")
@@ -278,7 +327,8 @@ def _build_result(body, prep, frames, record_contacts, *, height, surface, mater
               "damping_ratio": prep["zeta"], "impact_speed_expected": prep["speed"],
               "dt_critical": lim.critical, "contact_time_hertz": lim.contact_time,
               "rayleigh_time": lim.rayleigh, "at_rest": bool(at_rest), "gravity": float(-prep["gravity"][2]),
-              "orientation": [float(x) for x in prep["q0"]]}
+              "orientation": [float(x) for x in prep["q0"]],
+              "curvature_correction": prep["curvature"] is not None}
     kw = {}
     if record_contacts:
         sf, sp = cat["sf"], cat["sp"]

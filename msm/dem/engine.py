@@ -296,6 +296,221 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
 
 
 @njit
+def curvature_lookup(grid, ux, uy, uz):
+    """Bilinear look-up of a (n_theta, n_phi) table over body-frame unit directions.
+
+    Row ``i`` is the polar angle ``i pi / (n_theta - 1)`` from body z, column ``j``
+    the azimuth ``j 2 pi / n_phi`` (periodic); see :mod:`msm.dem.curvature`.
+    """
+    nt = grid.shape[0]
+    nph = grid.shape[1]
+    c = uz
+    if c > 1.0:
+        c = 1.0
+    elif c < -1.0:
+        c = -1.0
+    th = math.acos(c) * ((nt - 1) / math.pi)
+    ph = math.atan2(uy, ux)
+    if ph < 0.0:
+        ph += 2.0 * math.pi
+    ph *= nph / (2.0 * math.pi)
+    i0 = int(th)
+    if i0 > nt - 2:
+        i0 = nt - 2
+    ft = th - i0
+    jf = int(ph)
+    fp = ph - jf
+    j0 = jf % nph
+    j1 = (j0 + 1) % nph
+    return ((1.0 - ft) * ((1.0 - fp) * grid[i0, j0] + fp * grid[i0, j1])
+            + ft * ((1.0 - fp) * grid[i0 + 1, j0] + fp * grid[i0 + 1, j1]))
+
+
+@njit
+def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                       pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
+                       sph_point, out, curv, curv_state):
+    """Like :func:`body_forces`, with the curvature correction (msm.dem.curvature).
+
+    All sub-sphere contacts of body ``b`` with plane ``p`` are merged into one
+    Hertz contact: overlap = the deepest sub-sphere overlap, at that sphere's
+    contact point (so that the merged force derives from the potential of the
+    deepest overlap: an elastic bounce conserves energy; a centroid would not),
+    radius = ``curvature_lookup(curv[b, 0], u)`` with ``u`` the body-frame outward
+    normal of the contact (-n).  ``curv`` (B, K, n_theta, n_phi): K = 1, the
+    radius only; K = 4, also the true shape's support point (body frame, m) in
+    ``curv[b, 1:4]``: then the overlap is that point's depth below the plane and
+    the force acts there, so the plane contact is the true shape's (the spheres
+    only book the force), energy-conserving with a 5 degree table.  The tangential spring of that contact lives in
+    ``shear[sph_first[b], p]``.  The radius is looked up when the contact opens and
+    held in ``curv_state[b, p]`` (m; 0 = no contact) until it closes, so the
+    contact is one Hertz spring for the whole impact (a radius following the
+    rotation would make the force non-conservative).  The merged force is booked on the deepest
+    sphere (``sph_force``, with the merged point in ``sph_point``).
+    """
+    iix = 1.0 / inertia[b, 0]
+    iiy = 1.0 / inertia[b, 1]
+    iiz = 1.0 / inertia[b, 2]
+    imass = 1.0 / mass[b]
+    wbx = Lb[b, 0] * iix
+    wby = Lb[b, 1] * iiy
+    wbz = Lb[b, 2] * iiz
+    wx = R[0, 0] * wbx + R[0, 1] * wby + R[0, 2] * wbz
+    wy = R[1, 0] * wbx + R[1, 1] * wby + R[1, 2] * wbz
+    wz = R[2, 0] * wbx + R[2, 1] * wby + R[2, 2] * wbz
+    for s in range(sph_first[b], sph_first[b + 1]):
+        sph_force[s, 0] = 0.0
+        sph_force[s, 1] = 0.0
+        sph_force[s, 2] = 0.0
+    fx = fy = fz = 0.0
+    tx = ty = tz = 0.0
+    s0 = sph_first[b]
+    P = pl_point.shape[0]
+    for p in range(P):
+        nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+        dmax = 0.0
+        sdeep = -1
+        px = py = pz = 0.0
+        for s in range(sph_first[b], sph_first[b + 1]):
+            dx = R[0, 0] * sph_off[s, 0] + R[0, 1] * sph_off[s, 1] + R[0, 2] * sph_off[s, 2]
+            dy = R[1, 0] * sph_off[s, 0] + R[1, 1] * sph_off[s, 1] + R[1, 2] * sph_off[s, 2]
+            dz = R[2, 0] * sph_off[s, 0] + R[2, 1] * sph_off[s, 1] + R[2, 2] * sph_off[s, 2]
+            cx = pos[b, 0] + dx
+            cy = pos[b, 1] + dy
+            cz = pos[b, 2] + dz
+            gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
+            d = sph_rad[s] - gap
+            if d <= 0.0:
+                continue
+            if d > dmax:
+                dmax = d
+                sdeep = s
+                px = cx - gap * nx
+                py = cy - gap * ny
+                pz = cz - gap * nz
+            if d / sph_rad[s] > out[7]:
+                out[7] = d / sph_rad[s]
+        # outward normal of the body at the contact, body frame: R^T (-n)
+        ubn0 = -(R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz)
+        ubn1 = -(R[0, 1] * nx + R[1, 1] * ny + R[2, 1] * nz)
+        ubn2 = -(R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz)
+        if curv.shape[1] >= 4:
+            # the true shape's support point at this normal (body frame): its gap is the
+            # overlap and the force acts there (the force then derives from a potential)
+            qx = curvature_lookup(curv[b, 1], ubn0, ubn1, ubn2)
+            qy = curvature_lookup(curv[b, 2], ubn0, ubn1, ubn2)
+            qz = curvature_lookup(curv[b, 3], ubn0, ubn1, ubn2)
+            px = pos[b, 0] + R[0, 0] * qx + R[0, 1] * qy + R[0, 2] * qz
+            py = pos[b, 1] + R[1, 0] * qx + R[1, 1] * qy + R[1, 2] * qz
+            pz = pos[b, 2] + R[2, 0] * qx + R[2, 1] * qy + R[2, 2] * qz
+            gq = (px - pl_point[p, 0]) * nx + (py - pl_point[p, 1]) * ny + (pz - pl_point[p, 2]) * nz
+            dmax = -gq
+            px -= gq * nx
+            py -= gq * ny
+            pz -= gq * nz
+            if sdeep < 0:
+                sdeep = s0
+        if dmax <= 0.0:
+            curv_state[b, p] = 0.0
+            shear[s0, p, 0] = 0.0
+            shear[s0, p, 1] = 0.0
+            shear[s0, p, 2] = 0.0
+            continue
+        ax, ay, az = px - pos[b, 0], py - pos[b, 1], pz - pos[b, 2]  # centre of mass -> contact point
+        vx = vel[b, 0] + wy * az - wz * ay
+        vy = vel[b, 1] + wz * ax - wx * az
+        vz = vel[b, 2] + wx * ay - wy * ax
+        vn = vx * nx + vy * ny + vz * nz
+        dd = -vn
+        ux = ay * nz - az * ny
+        uy = az * nx - ax * nz
+        uz = ax * ny - ay * nx
+        ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
+        uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
+        ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
+        meff = 1.0 / (imass + ubx * ubx * iix + uby * uby * iiy + ubz * ubz * iiz)
+        rad = curv_state[b, p]
+        if rad <= 0.0:
+            rad = curvature_lookup(curv[b, 0], ubn0, ubn1, ubn2)
+            curv_state[b, p] = rad
+        if dmax / rad > out[7]:
+            out[7] = dmax / rad
+        Estar = params[b, p, P_ESTAR]
+        zeta = params[b, p, P_ZETA]
+        fn, fe, kn = normal_force(law, dmax, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
+        vtx = vx - vn * nx
+        vty = vy - vn * ny
+        vtz = vz - vn * nz
+        sx, sy, sz = shear[s0, p, 0], shear[s0, p, 1], shear[s0, p, 2]
+        sn = sx * nx + sy * ny + sz * nz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        sx += vtx * dt
+        sy += vty * dt
+        sz += vtz * dt
+        mu = params[b, p, P_MU]
+        ftx = fty = ftz = 0.0
+        if mu > 0.0:
+            if law == 3:
+                kt = 2.0 / 7.0 * params[b, p, P_KLIN]
+            else:
+                kt = 8.0 * params[b, p, P_GSTAR] * math.sqrt(rad * dmax)
+            ct = 2.0 * zeta * math.sqrt(kt * meff)
+            ftx = -kt * sx - ct * vtx
+            fty = -kt * sy - ct * vty
+            ftz = -kt * sz - ct * vtz
+            ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+            fmax = mu * (fn if fn > 0.0 else 0.0)
+            if ft > fmax:
+                scale = fmax / ft if ft > 0.0 else 0.0
+                ftx *= scale
+                fty *= scale
+                ftz *= scale
+                sx = -ftx / kt
+                sy = -fty / kt
+                sz = -ftz / kt
+            out[5] += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+        else:
+            sx = sy = sz = 0.0
+        shear[s0, p, 0] = sx
+        shear[s0, p, 1] = sy
+        shear[s0, p, 2] = sz
+        cfx = fn * nx + ftx
+        cfy = fn * ny + fty
+        cfz = fn * nz + ftz
+        fx += cfx
+        fy += cfy
+        fz += cfz
+        tx += ay * cfz - az * cfy
+        ty += az * cfx - ax * cfz
+        tz += ax * cfy - ay * cfx
+        sph_force[sdeep, 0] += cfx
+        sph_force[sdeep, 1] += cfy
+        sph_force[sdeep, 2] += cfz
+        sph_point[sdeep, 0] = px
+        sph_point[sdeep, 1] = py
+        sph_point[sdeep, 2] = pz
+        out[0] += fn
+        out[1] += ftx
+        out[2] += fty
+        out[3] += ftz
+        if dmax > out[4]:
+            out[4] = dmax
+        if law == 3:
+            out[5] += 0.5 * fe * dmax
+        else:
+            out[5] += 0.4 * fe * dmax
+        out[6] = 1.0
+    force[b, 0] = fx
+    force[b, 1] = fy
+    force[b, 2] = fz
+    torque[b, 0] = tx
+    torque[b, 1] = ty
+    torque[b, 2] = tz
+
+
+@njit
 def _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
     """True when the body's bounding sphere touches no plane: no sub-sphere can."""
     for p in range(pl_point.shape[0]):
@@ -335,7 +550,8 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
               imp_state, impacts, n_impacts, pe_ref,
               # recording
               rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
-              rec_el, rec_pe, rec_sforce, rec_spoint, record_contacts, skip_far):
+              rec_el, rec_pe, rec_sforce, rec_spoint, record_contacts, skip_far,
+              merge_planes, curv, curv_state):
     """Advance all bodies ``n_steps`` steps of ``dt`` (s); record every ``stride`` steps.
 
     Recording row ``k`` holds the state after step ``(k + 1) * stride``.
@@ -345,7 +561,11 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     ``impacts`` (B, cap, N_IMPACT), ``n_impacts`` (B,).
     ``force``/``torque`` (B, 3) hold the forces of the current state on entry
     and on exit.  ``skip_far``: skip the sub-spheres of bodies whose bounding
-    sphere touches no plane (exact; off only to measure what it saves).  Returns (status, steps done).
+    sphere touches no plane (exact; off only to measure what it saves).
+    ``merge_planes``: use :func:`merged_body_forces` (the curvature correction)
+    with the (B, n_theta, n_phi) radius tables ``curv`` and the (B, P) radii of the
+    open contacts ``curv_state`` (carried between calls); otherwise both are unused.
+    Returns (status, steps done).
     """
     B = pos.shape[0]
     R = np.empty((3, 3))
@@ -387,9 +607,14 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                     v_half[k] = vel[b, k]
                     L_half[k] = Lb[b, k]
                 _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, R)
-                body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
-                            pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
-                            sph_point, out)
+                if merge_planes:
+                    merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off,
+                                       sph_rad, pl_point, pl_normal, params, shear, dt, R, force, torque,
+                                       sph_force, sph_point, out, curv, curv_state)
+                else:
+                    body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                                pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
+                                sph_point, out)
                 for k in range(3):
                     vel[b, k] = v_half[k]
                     Lb[b, k] = L_half[k]
@@ -525,3 +750,17 @@ def compute_forces(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
         body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                     pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,
                     sph_point, out)
+
+
+@njit
+def compute_forces_merged(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                          pl_point, pl_normal, params, shear, force, torque, sph_force, sph_point, curv,
+                          curv_state):
+    """:func:`compute_forces` with the curvature correction (:func:`merged_body_forces`)."""
+    R = np.empty((3, 3))
+    out = np.zeros(8)
+    for b in range(pos.shape[0]):
+        quat_to_matrix(quat[b], R)
+        merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
+                           pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,
+                           sph_point, out, curv, curv_state)
