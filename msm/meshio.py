@@ -61,6 +61,14 @@ def prepare_mesh(mesh, *, what="mesh"):
         raise ValueError(f"{what}: the mesh has NaN or infinite vertex coordinates")
     m = trimesh.Trimesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), process=False)
     fixes = []
+    if m.is_watertight and m.is_winding_consistent:
+        if m.volume < 0:
+            m.invert()
+        ext = float(np.max(m.extents))
+        if not (m.volume > 1e-9 * ext ** 3):
+            raise ValueError(f"{what}: the mesh encloses zero volume (a flat or self-cancelling surface); "
+                             "fitting needs a solid")
+        return m
     nv = len(m.vertices)
     m.merge_vertices()
     if len(m.vertices) < nv:

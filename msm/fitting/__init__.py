@@ -340,7 +340,9 @@ def fit(shape_or_mesh, *, n=None, tol=None, method="auto", metric="iou", density
     t0 = time.perf_counter()
     shape = _as_shape(shape_or_mesh, units=units)
     solid = _solid_of(shape)
-    fitter = _Fitter(solid, method, target_voxels=target_voxels)
+    # finer grids for many spheres: about 100 voxels per sphere volume at least
+    n_grid = n if n is not None else min(int(n_max), 40)
+    fitter = _Fitter(solid, method, target_voxels=int(target_voxels * max(1.0, n_grid / 20.0) ** 0.75))
     warn = list(shape.metadata.get("warnings", []))
     notes = []
     met = None

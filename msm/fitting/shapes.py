@@ -68,7 +68,7 @@ def bent_banana(radius=0.010, centre_radius=0.060, angle_deg=120.0, pitch=0.0005
     lo = np.array([centre_radius * np.cos(half) - radius, -centre_radius * np.sin(half) - radius, -radius])
     lo[0] = min(lo[0], centre_radius * np.cos(half) - radius) - 2 * pitch
     hi = np.array([centre_radius + radius, centre_radius * np.sin(half) + radius, radius]) + 2 * pitch
-    lo = lo - 2 * pitch
+    lo = lo - 2.37 * pitch  # off round numbers: no SDF sample exactly on the surface
     axes = [np.arange(lo[k], hi[k] + pitch, pitch) for k in range(3)]
     P = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     sdf = _arc_sdf(P, centre_radius, radius, half)
