@@ -26,6 +26,7 @@ G = 9.81
 CHUNK_SECONDS = 0.05        # simulated time per kernel call (rest is checked between calls)
 REST_WINDOW = 0.02          # s the body must stay quiet to count as resting
 MAX_OVERLAP_FRACTION = 0.5  # an overlap beyond half a sub-sphere radius stops the run
+MIN_STEPS_PER_CONTACT = 10  # fewer steps per contact: warn (about 2% peak-force error at 10, msm study timestep)
 
 
 class SimulationError(RuntimeError):
@@ -97,6 +98,11 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
             f"time step dt = {dt:.3g} s exceeds the stable limit {lim.critical:.3g} s of this contact "
             f"(Hertz contact time {lim.contact_time:.3g} s); use dt <= {lim.critical:.3g} s, or dt=None "
             f"for the automatic {lim.automatic:.3g} s (pass allow_unstable_dt=True to run anyway)")
+    if dt > lim.contact_time / MIN_STEPS_PER_CONTACT:
+        warnings.warn(f"dt = {dt:.3g} s resolves the Hertz contact time {lim.contact_time:.3g} s with only "
+                      f"{lim.contact_time / dt:.1f} steps: peak force and restitution may be off by several "
+                      f"percent (msm study timestep); use dt <= {lim.contact_time / MIN_STEPS_PER_CONTACT:.3g} s "
+                      f"or dt=None", RuntimeWarning, stacklevel=3)
     state = flatten_bodies([body], [pos0], [q0], [v0], [w0], n_planes=1)
     if curv is not None and curv.point is not None:  # the true shape may reach past the spheres
         state["bound_r"][0] = max(state["bound_r"][0], float(np.linalg.norm(curv.point, axis=-1).max()))

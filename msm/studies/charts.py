@@ -1,0 +1,171 @@
+"""CSV tables and PNG charts of the studies (matplotlib Agg, imported here only)."""
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_csv", "timestep_charts", "contact_laws_charts", "damping_charts", "spheres_charts"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def write_csv(rows, path):
+    """Every row (dict) as one CSV line; columns = union of keys. Written to a temp name, then moved."""
+    path = Path(path)
+    cols = []
+    for r in rows:
+        for k in r:
+            if k not in cols:
+                cols.append(k)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
+    os.replace(tmp, path)
+    return path
+
+
+def _save(fig, path):
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+    _plt().close(fig)
+    return path
+
+
+def timestep_charts(rows, out):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    for law in dict.fromkeys(r["law"] for r in rows):
+        ok = [r for r in rows if r["law"] == law and r["kind"] == "run" and not r["failed"]]
+        bad = [r for r in rows if r["law"] == law and r["kind"] == "run" and r["failed"]]
+        auto = [r for r in rows if r["law"] == law and r["kind"] == "automatic"][0]
+        f = [r["fraction"] for r in ok]
+        (l,) = axes[0].loglog(f, np.maximum([r["peak_error"] for r in ok], 1e-9), "o-", label=law)
+        axes[1].loglog(f, np.maximum([r["energy_error"] for r in ok], 1e-9), "o-", color=l.get_color(), label=law)
+        axes[2].loglog([r["wall_s"] for r in ok], np.maximum([r["peak_error"] for r in ok], 1e-9), "o-",
+                       color=l.get_color(), label=law)
+        for ax in axes[:2]:
+            ax.axvline(auto["fraction"], color=l.get_color(), ls=":", lw=1)
+            if bad:
+                ax.plot([r["fraction"] for r in bad], [1.0] * len(bad), "x", color=l.get_color(), ms=9)
+    for ax in axes[:2]:
+        ax.axvline(1.0, color="k", lw=2)
+        ax.axvspan(1.0, 2.2, color="red", alpha=0.08)
+        ax.text(1.05, 1e-7, "unstable\n(dt > limit)", fontsize=8)
+        ax.set_xlabel("dt / stable limit  2(sqrt(1+z^2)-z)/w  (-)")
+        ax.legend(fontsize=8, title="dotted: automatic dt; x: failed run")
+    axes[0].set_ylabel("relative error in peak force (-)")
+    axes[1].set_ylabel("error in rebound energy e^2 (-)")
+    axes[2].set_xlabel("wall time of the run (s)")
+    axes[2].set_ylabel("relative error in peak force (-)")
+    axes[2].legend(fontsize=8)
+    fig.suptitle("Time step: 7 cm apple sphere, 20 cm onto a rigid plane, reference dt = 0.005 x limit")
+    return [_save(fig, Path(out) / "timestep.png")]
+
+
+def contact_laws_charts(rows, out):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 5))
+    masses = sorted({r["mass_kg"] for r in rows})
+    meas = [next(r["measured_N"] for r in rows if r["mass_kg"] == m) for m in masses]
+    paper = [next(r["paper_dem_N"] for r in rows if r["mass_kg"] == m) for m in masses]
+    g = np.array(masses) * 1e3
+    ax.plot(g, meas, "ks", ms=9, label="measured (Lichtensteiger et al. 1988)")
+    ax.plot(g, paper, "k^", mfc="none", ms=9, label="founding paper's DEM")
+    for (law, mod) in dict.fromkeys((r["law"], r["modulus"]) for r in rows):
+        sub = sorted((r for r in rows if r["law"] == law and r["modulus"] == mod), key=lambda r: r["mass_kg"])
+        E = sub[0]["E_Pa"] / 1e6
+        ax.plot([r["mass_kg"] * 1e3 for r in sub], [r["peak_N"] for r in sub], "o-" if mod == "nominal" else "o--",
+                label=f"{law}, E = {E:.2f} MPa ({mod})")
+    ax.set_xlabel("ball mass (g)")
+    ax.set_ylabel("peak normal force (N)")
+    ax.set_title("ADRUB balls, 10 cm onto a rigid plate")
+    ax.legend(fontsize=7)
+    return [_save(fig, Path(out) / "contact_laws.png")]
+
+
+def damping_charts(rows, series, out):
+    plt = _plt()
+    files = []
+    for law in dict.fromkeys(r["law"] for r in rows):
+        fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+        for (lw, z), s in series.items():
+            if lw != law:
+                continue
+            t = s["time"] * 1e3
+            axes[0, 0].plot(t, s["force"], label=f"z = {z}")
+            axes[0, 1].plot(t, s["deformation"] * 1e3, label=f"z = {z}")
+            axes[1, 0].plot(t, s["velocity"], label=f"z = {z}")
+            axes[1, 1].plot(s["deformation"] * 1e3, s["force"], label=f"z = {z}")
+        for ax, (xl, yl) in zip(axes.flat, [("time from contact (ms)", "normal force (N)"),
+                                            ("time from contact (ms)", "deformation (mm)"),
+                                            ("time from contact (ms)", "vertical velocity (m/s)"),
+                                            ("deformation (mm)", "normal force (N)")]):
+            ax.set_xlabel(xl)
+            ax.set_ylabel(yl)
+            ax.legend(fontsize=7)
+        fig.suptitle(f"7 cm apple from 20 cm onto a rigid plane, {law}: first contact per damping ratio")
+        files.append(_save(fig, Path(out) / f"damping_{law}.png"))
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for law in dict.fromkeys(r["law"] for r in rows):
+        sub = [r for r in rows if r["law"] == law]
+        ax.plot([r["damping_ratio"] for r in sub], [100 * r["energy_lost_fraction"] for r in sub], "o-", label=law)
+    pz = [r for r in rows if r["law"] == rows[0]["law"] and r["paper_energy_lost"] is not None]
+    ax.plot([r["damping_ratio"] for r in pz], [100 * r["paper_energy_lost"] for r in pz], "ks", label="founding paper")
+    ax.set_xlabel("damping ratio z (-)")
+    ax.set_ylabel("energy lost in the first impact (% of impact energy)")
+    ax.legend()
+    files.append(_save(fig, Path(out) / "damping_energy.png"))
+    return files
+
+
+def spheres_charts(rows, out):
+    plt = _plt()
+    files = []
+    ok = [r for r in rows if not r.get("failed") and "peak_N_err_true" in r]
+    for shape in dict.fromkeys(r["shape"] for r in ok):
+        fig, axes = plt.subplots(1, 3, figsize=(17, 5))
+        for method in dict.fromkeys(r["method"] for r in ok):
+            for corr in (False, True):
+                sub = sorted((r for r in ok if r["shape"] == shape and r["method"] == method
+                              and r["corrected"] == corr), key=lambda r: r["n"])
+                if not sub:
+                    continue
+                lab = f"{method}{' corrected' if corr else ''}"
+                ls = "--" if corr else "-"
+                w = [r["wall_s"] for r in sub]
+                (l,) = axes[0].semilogy(w, np.maximum([r["peak_N_err_true"] for r in sub], 1e-5), "o" + ls, label=lab)
+                axes[1].semilogy(w, np.maximum([max(r["contact_time_s_err_true"], r["restitution_err_true"],
+                                                    r["rebound_height_m_err_true"]) for r in sub], 1e-5),
+                                 "o" + ls, color=l.get_color(), label=lab)
+                if not corr:
+                    axes[2].semilogy(w, np.maximum([r["iou_error"] for r in sub], 1e-5), "o-", color=l.get_color(),
+                                     label=method)
+                for r in sub:
+                    axes[0].annotate(str(r["n"]), (r["wall_s"], max(r["peak_N_err_true"], 1e-5)), fontsize=6)
+                    if r.get("pareto"):
+                        axes[0].plot(r["wall_s"], max(r["peak_N_err_true"], 1e-5), "o", mfc="none", mec="k", ms=12)
+        axes[0].set_ylabel("peak force error vs true-shape contact (-)")
+        axes[1].set_ylabel("worst of contact time, restitution, rebound height error (-)")
+        axes[2].set_ylabel("1 - IoU (-)")
+        for ax in axes:
+            ax.set_xlabel("wall time, fit + drop (s)")
+            ax.legend(fontsize=7)
+        axes[0].set_title("labels: N; black rings: Pareto front (time vs max(peak, shape error))", fontsize=8)
+        fig.suptitle(f"{shape}: multi-sphere N vs accuracy (20 cm onto steel)")
+        files.append(_save(fig, Path(out) / f"spheres_{shape}.png"))
+    return files
