@@ -32,6 +32,13 @@ plane only ever meets the convex hull, so concave regions (an apple's stem
 cavity) are bridged correctly; flat hull facets give a large radius, capped
 at ``max_radius``.
 
+Limit: the merged contact is *one* point.  Where the plane meets the hull
+along a facet (a banana lying on its concave side touches at both ends), the
+true contact is two separate Hertz contacts, the support point jumps across
+the facet and the correction is not valid: the energy check of ``msm.drop``
+then stops the run (SimulationError) rather than return a wrong answer.  Use
+it for bodies that are convex where they land (apples, lemons, spheroids).
+
 Equivalent radius (Johnson eqs. 3.x / 4.2, exact elliptic integrals)
 -------------------------------------------------------------------
 With ``A = 1/(2 R1) <= B = 1/(2 R2)``, the contact ellipse's eccentricity

@@ -301,6 +301,7 @@ def spheres(shapes=("apple", "lemon", "banana", "spheroid"), ns=DEFAULT_NS, meth
     method (uncorrected).  Rows carry both errors.
     """
     from ..dem.curvature import ContactCurvature
+    from ..dem.drop import SimulationError
     from ..fitting import fit
 
     rows = []
@@ -326,7 +327,12 @@ def spheres(shapes=("apple", "lemon", "banana", "spheroid"), ns=DEFAULT_NS, meth
                     if corr:
                         curv = (ContactCurvature.from_ellipsoid(*analytic) if analytic is not None
                                 else ContactCurvature.from_mesh(mesh, body))
-                    r = _drop_first(body, height, ori, curvature=curv)
+                    try:
+                        r = _drop_first(body, height, ori, curvature=curv)
+                    except SimulationError as exc:  # recorded, never dropped silently
+                        rows.append({"shape": shape_name, "method": method, "n": int(body.n), "corrected": corr,
+                                     "failed": True, "error": str(exc).split(";")[0]})
+                        continue
                     t_drop = time.perf_counter() - t1
                     row = {"shape": shape_name, "method": method, "n": int(body.n), "corrected": corr,
                            "failed": False, "fit_s": t_fit, "drop_s": t_drop, "wall_s": t_fit + t_drop,
