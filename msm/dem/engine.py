@@ -25,6 +25,10 @@ Velocity-dependent (damping) forces use the velocity predicted at the full step.
 
 A body whose bounding sphere is clear of every plane skips its sub-spheres
 (nothing to compute; results are unchanged).
+
+With ``merge_planes`` (``msm.drop(..., curvature=...)``) the sub-sphere contacts
+of a body with a plane are merged into one Hertz contact with the true shape's
+equivalent radius (:func:`merged_body_forces`, :mod:`msm.dem.curvature`).
 """
 from __future__ import annotations
 
