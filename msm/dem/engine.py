@@ -152,6 +152,45 @@ def normal_force(law, d, dd, R, meff, Estar, zeta, klin):
     return f, fe, kt
 
 
+@njit(inline="always")
+def tangential_force(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, fn, mu, zeta, meff, Gstar, klin,
+                     R, d, dt):
+    """Mindlin tangential spring with history, damped, capped by Coulomb friction.
+
+    ``(sx, sy, sz)`` is the spring's stretch (m, history), ``(vtx, vty, vtz)`` the
+    tangential slip velocity (m/s) and ``n`` the contact normal.  The stretch is
+    kept in the tangent plane, advanced by ``v_t dt``, and reset to what friction
+    allows when the contact slides.  k_t = 8 G* sqrt(R d) (2/7 k for the linear law).
+    Returns (ftx, fty, ftz, sx, sy, sz, stored elastic energy).
+    """
+    sn = sx * nx + sy * ny + sz * nz  # keep the spring in the tangent plane
+    sx = sx - sn * nx + vtx * dt
+    sy = sy - sn * ny + vty * dt
+    sz = sz - sn * nz + vtz * dt
+    if mu <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if law == 3:
+        kt = 2.0 / 7.0 * klin
+    else:
+        kt = 8.0 * Gstar * math.sqrt(R * d)
+    ct = 2.0 * zeta * math.sqrt(kt * meff)
+    ftx = -kt * sx - ct * vtx
+    fty = -kt * sy - ct * vty
+    ftz = -kt * sz - ct * vtz
+    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    fmax = mu * (fn if fn > 0.0 else 0.0)
+    if ft > fmax:
+        scale = fmax / ft if ft > 0.0 else 0.0
+        ftx *= scale
+        fty *= scale
+        ftz *= scale
+        # the spring holds what friction allows
+        sx = -ftx / kt
+        sy = -fty / kt
+        sz = -ftz / kt
+    return ftx, fty, ftz, sx, sy, sz, 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+
+
 @njit
 def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                 pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
@@ -221,42 +260,11 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             zeta = params[b, p, P_ZETA]
             fn, fe, kn = normal_force(law, d, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
             # tangential: Mindlin spring with history, Coulomb cap
-            vtx = vx - vn * nx
-            vty = vy - vn * ny
-            vtz = vz - vn * nz
-            sx, sy, sz = shear[s, p, 0], shear[s, p, 1], shear[s, p, 2]
-            sn = sx * nx + sy * ny + sz * nz  # keep the spring in the tangent plane
-            sx -= sn * nx
-            sy -= sn * ny
-            sz -= sn * nz
-            sx += vtx * dt
-            sy += vty * dt
-            sz += vtz * dt
-            mu = params[b, p, P_MU]
-            ftx = fty = ftz = 0.0
-            if mu > 0.0:
-                if law == 3:
-                    kt = 2.0 / 7.0 * params[b, p, P_KLIN]
-                else:
-                    kt = 8.0 * params[b, p, P_GSTAR] * math.sqrt(rad * d)
-                ct = 2.0 * zeta * math.sqrt(kt * meff)
-                ftx = -kt * sx - ct * vtx
-                fty = -kt * sy - ct * vty
-                ftz = -kt * sz - ct * vtz
-                ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
-                fmax = mu * (fn if fn > 0.0 else 0.0)
-                if ft > fmax:
-                    scale = fmax / ft if ft > 0.0 else 0.0
-                    ftx *= scale
-                    fty *= scale
-                    ftz *= scale
-                    # the spring holds what friction allows
-                    sx = -ftx / kt
-                    sy = -fty / kt
-                    sz = -ftz / kt
-                out[5] += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
-            else:
-                sx = sy = sz = 0.0
+            ftx, fty, ftz, sx, sy, sz, et = tangential_force(
+                law, shear[s, p, 0], shear[s, p, 1], shear[s, p, 2], vx - vn * nx, vy - vn * ny,
+                vz - vn * nz, nx, ny, nz, fn, params[b, p, P_MU], zeta, meff, params[b, p, P_GSTAR],
+                params[b, p, P_KLIN], rad, d, dt)
+            out[5] += et
             shear[s, p, 0] = sx
             shear[s, p, 1] = sy
             shear[s, p, 2] = sz
@@ -442,41 +450,11 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         Estar = params[b, p, P_ESTAR]
         zeta = params[b, p, P_ZETA]
         fn, fe, kn = normal_force(law, dmax, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
-        vtx = vx - vn * nx
-        vty = vy - vn * ny
-        vtz = vz - vn * nz
-        sx, sy, sz = shear[s0, p, 0], shear[s0, p, 1], shear[s0, p, 2]
-        sn = sx * nx + sy * ny + sz * nz
-        sx -= sn * nx
-        sy -= sn * ny
-        sz -= sn * nz
-        sx += vtx * dt
-        sy += vty * dt
-        sz += vtz * dt
-        mu = params[b, p, P_MU]
-        ftx = fty = ftz = 0.0
-        if mu > 0.0:
-            if law == 3:
-                kt = 2.0 / 7.0 * params[b, p, P_KLIN]
-            else:
-                kt = 8.0 * params[b, p, P_GSTAR] * math.sqrt(rad * dmax)
-            ct = 2.0 * zeta * math.sqrt(kt * meff)
-            ftx = -kt * sx - ct * vtx
-            fty = -kt * sy - ct * vty
-            ftz = -kt * sz - ct * vtz
-            ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
-            fmax = mu * (fn if fn > 0.0 else 0.0)
-            if ft > fmax:
-                scale = fmax / ft if ft > 0.0 else 0.0
-                ftx *= scale
-                fty *= scale
-                ftz *= scale
-                sx = -ftx / kt
-                sy = -fty / kt
-                sz = -ftz / kt
-            out[5] += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
-        else:
-            sx = sy = sz = 0.0
+        ftx, fty, ftz, sx, sy, sz, et = tangential_force(
+            law, shear[s0, p, 0], shear[s0, p, 1], shear[s0, p, 2], vx - vn * nx, vy - vn * ny,
+            vz - vn * nz, nx, ny, nz, fn, params[b, p, P_MU], zeta, meff, params[b, p, P_GSTAR],
+            params[b, p, P_KLIN], rad, dmax, dt)
+        out[5] += et
         shear[s0, p, 0] = sx
         shear[s0, p, 1] = sy
         shear[s0, p, 2] = sz
