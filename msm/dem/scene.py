@@ -530,6 +530,8 @@ class Scene:
 
         if not (np.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be a positive time (s), got {duration!r}")
+        if not self.instances:
+            raise ValueError("the scene has no bodies; add some with scene.add_body(...)")
         rmax = max(float(i.template.radii.max()) for i in self.instances) if self.instances else 0.0
         skin = 0.5 * rmax if skin is None else float(skin)
         if not (np.isfinite(skin) and skin > 0):
