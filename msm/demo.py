@@ -60,7 +60,7 @@ OUTPUTS = ("demo.rrd", "summary.csv", "summary.json", "photo_apple.json", "ycb_a
 DEFAULTS = dict(
     height=0.20,                 # m, fall of the lowest point
     surfaces=("steel", "foam_pad"),
-    ladder=(1, 2, 4, 8, 16, 32),  # sphere counts tried, in order
+    ladder=(1, 4, 8, 16, 32),     # sphere counts tried, in order
     iou_target=0.95,             # the adaptive N: the first count with IoU >= this
     diameter_m=0.075,            # assumed width of the photographed apple across its axis
     resolution=64,               # capture voxels along the longest extent
@@ -130,6 +130,12 @@ def _capture(images, mesh, p, say):
     note = (f"the photos have no scale reference: the apple is ASSUMED to be "
             f"{p['diameter_m'] * 1e3:.0f} mm across its turntable axis (the YCB apple scan is "
             f"75.4 x 74.9 mm), so lengths, volume and mass of the photo model rest on that guess")
+    # one watertight mesh for every fit (otherwise each msm.fit call re-runs marching cubes)
+    from .meshio import prepare_mesh
+    from .shape import Shape
+
+    photo = Shape.from_trimesh(prepare_mesh(photo.to_mesh(), what="photo visual hull"), units="m",
+                               source="images", metadata=photo.metadata)
     src_photo = _Source("photo_apple", f"photos ({n_frames} frames)", photo, note)
     say(f"capture: {images} -> turntable visual hull, {photo.volume * 1e6:.1f} cm^3")
     say(f"  note: {note}")
@@ -314,13 +320,13 @@ def _trajectory(drops, stride) -> _Trajectory:
 
 # ------------------------------------------------------------------ outputs
 def _chart(sources, p, path: Path):
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     surf = p["surfaces"][0]
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax2 = fig.subplots(1, 2)
     for k, src in enumerate(sources):
         c = f"C{k}"
         ts = [r["fit_seconds"] for r in src.fits]
@@ -339,13 +345,15 @@ def _chart(sources, p, path: Path):
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax2.set_xscale("log", base=2)
+    ns_all = sorted({r["n"] for s in sources for r in s.fits})
+    ax2.set_xticks(ns_all, [str(n) for n in ns_all])
+    ax2.minorticks_off()
     ax2.set_xlabel("number of spheres N (-)")
     ax2.set_ylabel(f"first-impact peak force on {surf} (N)")
     ax2.set_title(f"Drop from {p['height'] * 100:.0f} cm onto {surf}")
     ax2.grid(alpha=0.3)
     ax2.legend(loc="lower right", fontsize=8)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _write_csv(rows, path):
