@@ -161,7 +161,7 @@ def _fit_ladder(src: _Source, p, bar, say):
 
     chosen = None
     for n in p["ladder"]:
-        bar.describe(f"fit {src.key}: {n} spheres")
+        bar.describe(f"fit {src.key}: N = {n}")
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

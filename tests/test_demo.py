@@ -184,3 +184,48 @@ def test_bad_inputs_are_clear(tmp_path):
     with pytest.raises(ValueError, match="unknown demo option"):
         msm.demo.run_demo(tmp_path / "y", ladders=(1,))
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+# ---------------------------------------------------------------- the progress bar
+class _Tty:
+    def __init__(self, tty=True):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_only_on_a_terminal(monkeypatch):
+    from msm.progress import Progress
+
+    for out_tty, quiet, shown in ((True, False, True), (False, False, False), (True, True, False)):
+        monkeypatch.setattr(sys, "stdout", _Tty(out_tty))
+        err = _Tty(True)
+        with Progress(4, "fit", quiet=quiet, stream=err, delay=0.0, interval=60) as bar:
+            bar.update(2)
+        assert ("[############------------] 2/4" in err.text) is shown
+        if shown:  # the line is erased at the end
+            assert err.text.endswith("\r") and err.text.rstrip("\r").endswith(" ")
+        else:
+            assert err.text == ""
+
+
+def test_progress_spinner_and_delay(monkeypatch):
+    from msm.progress import Progress
+
+    monkeypatch.setattr(sys, "stdout", _Tty(True))
+    err = _Tty(True)
+    with Progress(None, "drop", stream=err, delay=3600) as bar:  # a quick step: nothing drawn
+        bar.update()
+    assert err.text == ""
+    bar = Progress(None, "drop", stream=err, delay=0.0, interval=60)
+    assert bar.line(now=bar.t0 + 2.0).startswith("drop ") and bar.line(now=bar.t0 + 2.0).endswith("2.0 s")
+    bar.close()
+    with pytest.raises(ValueError, match="total"):
+        Progress(-1)

@@ -63,11 +63,14 @@ def run(args) -> int:
         body = msm.MultiSphere.load(args.model)
     else:
         raise UserError("give a model file (from `msm fit`) or --sphere DIAMETER_M")
-    result = msm.drop(body, args.height, surface=args.surface, material=args.material,
-                      orientation=_orientation(args.orientation), seed=args.seed, contact=args.contact,
-                      dt=args.dt, duration=args.duration, record_every=args.record_every,
-                      restitution=args.restitution, friction=args.friction,
-                      record_contacts=args.rrd is not None)
+    from msm.progress import progress  # a spinner on a terminal for a long run (or a first compile)
+
+    with progress(None, "msm drop: simulating"):
+        result = msm.drop(body, args.height, surface=args.surface, material=args.material,
+                          orientation=_orientation(args.orientation), seed=args.seed, contact=args.contact,
+                          dt=args.dt, duration=args.duration, record_every=args.record_every,
+                          restitution=args.restitution, friction=args.friction,
+                          record_contacts=args.rrd is not None)
     print(result.summary())
     if args.json:
         result.to_json(args.json)
