@@ -46,6 +46,8 @@ __all__ = ["Scene", "Trajectory", "fill_bin"]
 G = 9.81
 CHUNK_STEPS = 4000
 MAX_OVERLAP_FRACTION = 0.5
+PARALLEL_MIN_SPHERES = 50_000  # below this many sub-spheres a run uses one thread by default (on a
+# shared 2-core machine a parallel region costs more than it saves for smaller scenes)
 
 
 @dataclass
@@ -520,7 +522,8 @@ class Scene:
             Stop early once the total kinetic energy falls below ``rest_energy``
             (J; default 1e-7 J per body... see :meth:`settle`).
         threads : int, optional
-            numba threads for this run (default: numba's setting).
+            numba threads for this run (default: one below ``PARALLEL_MIN_SPHERES``
+            sub-spheres, numba's setting above).  Results do not depend on it.
         """
         import numba
 
@@ -569,8 +572,10 @@ class Scene:
         if rest_energy is None:
             rest_energy = 1e-7 * float(np.sum(st["mass"])) * max(float(np.linalg.norm(self.gravity)), 1.0)
         old_threads = numba.get_num_threads()
+        if threads is None and S < PARALLEL_MIN_SPHERES:
+            threads = 1  # a parallel region costs more than a small scene's step
         if threads is not None:
-            numba.set_num_threads(int(threads))
+            numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
         try:
             self._rebuild(st)
             if st.pop("fresh", False):
