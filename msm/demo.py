@@ -191,6 +191,23 @@ def _fit_ladder(src: _Source, p, bar, say):
         + "tried " + ", ".join(f"{r['n']} ({r['iou']:.3f}, {r['fit_seconds']:.2f} s)" for r in src.fits))
 
 
+def _warm_up(bar):
+    """Fit a small icosphere first, so that a cold numba cache's compile is not charted as fit time.
+
+    About 0.4 s once compiled.
+    """
+    import trimesh
+
+    import msm
+    from .shape import Shape
+
+    bar.describe("fit: compiling (first run only)")
+    ball = Shape.from_trimesh(trimesh.creation.icosphere(subdivisions=2, radius=0.03), units="m")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        msm.fit(ball, n=2, target_voxels=2_000)
+
+
 def _first_impact_window(height):
     """Simulated time that covers the fall and the first impact (s)."""
     return float(np.sqrt(2 * height / 9.81) + 0.03)
@@ -427,6 +444,7 @@ def run_demo(out_dir="msm-demo", *, force=False, quiet=False, images=None, mesh=
             seconds["capture"] = time.perf_counter() - t0
 
             t0 = time.perf_counter()
+            _warm_up(bar)
             for src in sources:
                 _fit_ladder(src, p, bar, say)
             seconds["fit"] = time.perf_counter() - t0
