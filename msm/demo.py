@@ -9,15 +9,15 @@ Two sources of one fruit shape are taken through every stage:
    is (:func:`shape_capture.from_mesh`).  The photos carry no scale, so the
    photographed apple is given a diameter of 75 mm (the YCB apple is
    75.4 x 74.9 mm across), and the demo says so.
-2. **fit**: each solid is fitted with 1, 2, 4, ... spheres (:func:`msm.fit`
+2. **fit**: each solid is fitted with 1, 4, 8, 16, 32 spheres (:func:`msm.fit`
    with a fixed ``n`` on a coarse grid) until the IoU reaches ``iou_target``;
    the first ``n`` that does is the model (the "adaptive N").  Every ``n``
    tried is recorded with its IoU, fit time and the peak force of a quick
    drop onto steel, for the chart.
 3. **drop**: each model, with the density of apple flesh (801 kg/m^3, the
    YCB scan is a plastic replica: only its shape is used), falls 20 cm onto
-   steel and onto a soft foam pad (:func:`msm.drop`, as captured: stem axis
-   up, the default Hertz-Tsuji contact).
+   steel and onto a soft foam pad (:func:`msm.drop`, as captured: the
+   photos' or the scan's z up, the default Hertz-Tsuji contact).
 4. **replay**: all four drops go into one Rerun recording, side by side with
    a floor each, as a many-body trajectory (:func:`msm.replay.save_rrd`).
 

@@ -8,7 +8,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "demo", help="run the whole pipeline on the shipped samples",
         description="Capture an apple's solid from 28 turntable photos (Fruits-360) and from a 3D scan "
-                    "(YCB), fit each with the fewest spheres (1, 2, 4, ...) that reach IoU 0.95, drop "
+                    "(YCB), fit each with the fewest spheres (1, 4, 8, 16, 32) that reach IoU 0.95, drop "
                     "each from 20 cm onto steel and onto a foam pad, and write DIR/demo.rrd (all four "
                     "drops; open it with `msm replay DIR/demo.rrd`), DIR/summary.csv and .json, the "
                     "models (DIR/*.json), the captured solids (DIR/*.ply) and the chart "
@@ -20,9 +20,11 @@ def add_parser(sub):
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar and no step messages; print only the summary table")
     p.add_argument("--images", type=Path, metavar="FOLDER",
-                   help="turntable frames to use instead of the shipped Fruits-360 apple")
+                   help="turntable frames to use instead of the shipped Fruits-360 apple "
+                        "(outputs keep the names photo_apple.*)")
     p.add_argument("--mesh", type=Path, metavar="FILE",
-                   help="mesh (metres) to use instead of the shipped YCB apple scan")
+                   help="mesh (metres) to use instead of the shipped YCB apple scan "
+                        "(outputs keep the names ycb_apple.*)")
     p.add_argument("--diameter-mm", type=float, default=75.0,
                    help="assumed width of the photographed fruit across its turntable axis, mm "
                         "(default 75, the YCB apple)")
