@@ -168,6 +168,9 @@ class _Fitter:
         gaps = [abs(mom[1] - mom[0]), abs(mom[2] - mom[1])]
         self.axisymmetric = min(gaps) / mom.max() < 0.05
         self.cache = {}
+        self.target_voxels = int(target_voxels)
+        self._coarse = None
+        self._columns = None
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -192,10 +195,27 @@ class _Fitter:
         cw, rw = self.grid.to_world(cv, rv)
         return _iou(self.solid, cw, rw, columns)
 
+    def coarse(self):
+        """A grid with about a quarter of the voxels, for comparing starts cheaply."""
+        if self._coarse is None:
+            from .methods import FitGrid
+
+            nvox = int(np.prod(self.grid.dims))
+            tv = max(40_000, self.target_voxels // 4)
+            self._coarse = self.grid if nvox < 1.5 * tv else FitGrid(self.solid, target_voxels=tv)
+        return self._coarse
+
+    def columns(self):
+        if self._columns is None:
+            from .methods import ColumnGrid
+
+            self._columns = ColumnGrid(self.solid, columns=140)
+        return self._columns
+
     def fit(self, n):
         if n in self.cache:
             return self.cache[n]
-        from .methods import axial, axial_start, optimize
+        from .methods import axial, optimize
 
         g = self.grid
         m = self.method
@@ -205,30 +225,80 @@ class _Fitter:
         elif m == "axial":
             c, r = axial(g, n)
             label = "axial"
+        elif m == "optimize":
+            c, r = optimize(g, *self.greedy(n), samples=self.samples())
+            label = "optimize from greedy"
         else:
-            starts = {"greedy": self.greedy(n)}
-            if m == "auto" and n <= 10:
-                starts["axial"] = axial_start(g, n)
-            best = None
-            for name, (c0, r0) in starts.items():
-                c1, r1 = optimize(g, c0, r0, samples=self.samples())
-                v = self.iou(c1, r1)
-                if best is None or v > best[0]:
-                    best = (v, c1, r1, name)
-            _, c, r, name = best
-            # an n - 1 fit plus one more greedy ball must not be beaten by a worse fit
-            prev = self.cache.get(n - 1)
-            if prev is not None:
-                cp, rp = g.to_voxels(prev[0], prev[1])
-                gc, gr = self.greedy(n)
-                c2, r2 = optimize(g, np.vstack([cp, gc[-1:]]), np.concatenate([rp, gr[-1:]]),
-                                  samples=self.samples(), stages=((0.5, 40), (0.3, 60)))
-                if self.iou(c2, r2) > self.iou(c, r):
-                    c, r, name = c2, r2, f"fit for n={n - 1} plus a greedy ball"
-            label = f"optimize from {name}" if m == "optimize" else f"auto: optimize from {name}"
+            c, r, name = self._auto(n)
+            label = f"auto: optimize from {name}"
         cw, rw = g.to_world(c, r)
         self.cache[n] = (cw, rw, label)
         return self.cache[n]
+
+    def _auto(self, n):
+        """Several starts optimised on the coarse grid, moves of the weakest balls, the best refined on the fine grid.
+
+        The plain greedy start is always optimised on the fine grid too, and
+        the better of the two by exact column IoU is kept.
+
+        Starts: greedy set cover, inscribed balls on the long axis, Favier's
+        axial layout, k-means of the inside, and the fit for
+        ``n - 1`` (when known) plus a ball in the largest uncovered region.
+        Returns fine-grid voxel centres, radii and the winning start's name.
+        """
+        from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
+                              relocate_weakest)
+
+        g, gc, cg = self.grid, self.coarse(), self.columns()
+        smp_c = gc.samples()
+        quick = ((1.0, 40), (0.4, 40))
+
+        def score(c, r):
+            return cg.iou(*gc.to_world(c, r))
+
+        starts = {}
+        gc_greedy = greedy_order(gc, n) if gc is not g else self.greedy(n)
+        if len(gc_greedy[1]) == n:
+            starts["greedy"] = gc_greedy
+        starts["medial axis"] = axial_medial(gc, n)
+        starts["axial"] = axial_start(gc, n)
+        if n >= 2:
+            starts["k-means"] = kmeans_start(gc, n)
+        prev = self.cache.get(n - 1)
+        if prev is not None:
+            cp, rp = gc.to_voxels(prev[0], prev[1])
+            cp = np.vstack([cp, cp[:1]])
+            rp = np.concatenate([rp, [0.0]])
+            c1, r1 = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
+            starts[f"fit for n={n - 1} plus a ball"] = (c1, r1)
+        cands = []
+        for name, (c0, r0) in starts.items():
+            c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick)
+            cands.append((score(c1, r1), name, c1, r1))
+        cands.sort(key=lambda x: -x[0])
+        # move the weakest balls (buried ones add nothing) to the largest uncovered regions
+        v, name, c, r = cands[0]
+        for _ in range(2 if n >= 2 else 0):
+            con = cg.contributions(*gc.to_world(c, r))
+            c1, r1 = relocate_weakest(gc, c, r, con, k=max(1, n // 10))
+            c1, r1 = optimize(gc, c1, r1, samples=smp_c, stages=quick)
+            v1 = score(c1, r1)
+            if v1 <= v:
+                break
+            v, c, r = v1, c1, r1
+            if " + moves" not in name:
+                name += " + moves"
+        cands[0] = (v, name, c, r)
+        # the coarse winner and the plain greedy start, each optimised on the fine grid
+        fine = [(name, *g.to_voxels(*gc.to_world(c, r)))]
+        fine.append(("greedy", *self.greedy(n)))
+        best = None
+        for name, c0, r0 in fine:
+            c1, r1 = optimize(g, c0, r0, samples=self.samples())
+            v1 = self.iou(c1, r1)
+            if best is None or v1 > best[0]:
+                best = (v1, c1, r1, name)
+        return best[1], best[2], best[3]
 
 
 def _iou(solid, cw, rw, columns):

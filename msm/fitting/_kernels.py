@@ -423,3 +423,259 @@ def min_union_loss(params, pts, target, weight, eps, rmin):
         if params[3 * n + i] >= rmin:
             grad[3 * n + i] -= gsd
     return loss, grad
+
+
+# ---------------------------------------------------------------- exact-IoU local search
+@njit
+def _column_lengths(start, z, c, px, py, centers, radii, idx, nidx, lo, hi):
+    """(union length, intersection length) on column ``c`` at ``(px, py)``.
+
+    Only the balls ``idx[:nidx]`` are considered; ``lo``/``hi`` are scratch.
+    """
+    m = 0
+    for q in range(nidx):
+        s = idx[q]
+        dx = px - centers[s, 0]
+        dy = py - centers[s, 1]
+        d2 = radii[s] * radii[s] - dx * dx - dy * dy
+        if d2 > 0.0:
+            half = np.sqrt(d2)
+            a = centers[s, 2] - half
+            b = centers[s, 2] + half
+            # insertion by lower end
+            k = m
+            while k > 0 and lo[k - 1] > a:
+                lo[k] = lo[k - 1]
+                hi[k] = hi[k - 1]
+                k -= 1
+            lo[k] = a
+            hi[k] = b
+            m += 1
+    if m == 0:
+        return 0.0, 0.0
+    # merge in place
+    k = 0
+    for q in range(1, m):
+        if lo[q] <= hi[k]:
+            if hi[q] > hi[k]:
+                hi[k] = hi[q]
+        else:
+            k += 1
+            lo[k] = lo[q]
+            hi[k] = hi[q]
+    m = k + 1
+    lu = 0.0
+    for q in range(m):
+        lu += hi[q] - lo[q]
+    li = 0.0
+    a0 = start[c]
+    npair = (start[c + 1] - a0) // 2
+    for p in range(npair):
+        za = z[a0 + 2 * p]
+        zb = z[a0 + 2 * p + 1]
+        for q in range(m):
+            li += _overlap(za, zb, lo[q], hi[q])
+    return lu, li
+
+
+@njit
+def _trial(start, z, x0, y0, h, nx, ny, centers, radii, s, nc0, nc1, nc2, nr, lu, li,
+           idx, lo, hi, cols, new_lu, new_li):
+    """Change in (union, intersection) column sums if ball ``s`` moves to (nc, nr).
+
+    Fills ``cols[:k]``, ``new_lu[:k]``, ``new_li[:k]`` with the affected
+    columns and their new lengths; returns (k, d_union, d_inter) with sums
+    in length units (multiply by ``h**2`` for volumes), or k = -1 when the
+    new ball leaves the column grid.
+    """
+    n = radii.shape[0]
+    oc0 = centers[s, 0]
+    oc1 = centers[s, 1]
+    oc2 = centers[s, 2]
+    orr = radii[s]
+    bx0 = min(oc0 - orr, nc0 - nr)
+    bx1 = max(oc0 + orr, nc0 + nr)
+    by0 = min(oc1 - orr, nc1 - nr)
+    by1 = max(oc1 + orr, nc1 + nr)
+    i0 = int(np.ceil((bx0 - x0) / h))
+    i1 = int(np.floor((bx1 - x0) / h))
+    j0 = int(np.ceil((by0 - y0) / h))
+    j1 = int(np.floor((by1 - y0) / h))
+    if i0 < 0 or j0 < 0 or i1 >= nx or j1 >= ny:
+        return -1, 0.0, 0.0
+    # balls that can touch the affected box
+    nidx = 0
+    for q in range(n):
+        r = radii[q]
+        if q == s:
+            idx[nidx] = q
+            nidx += 1
+        elif (centers[q, 0] + r >= bx0 and centers[q, 0] - r <= bx1
+              and centers[q, 1] + r >= by0 and centers[q, 1] - r <= by1):
+            idx[nidx] = q
+            nidx += 1
+    centers[s, 0] = nc0
+    centers[s, 1] = nc1
+    centers[s, 2] = nc2
+    radii[s] = nr
+    k = 0
+    du = 0.0
+    di = 0.0
+    or2 = orr * orr
+    nr2 = nr * nr
+    for i in range(i0, i1 + 1):
+        px = x0 + i * h
+        for j in range(j0, j1 + 1):
+            py = y0 + j * h
+            d_o = (px - oc0) ** 2 + (py - oc1) ** 2
+            d_n = (px - nc0) ** 2 + (py - nc1) ** 2
+            if d_o >= or2 and d_n >= nr2:
+                continue
+            c = i * ny + j
+            a, b = _column_lengths(start, z, c, px, py, centers, radii, idx, nidx, lo, hi)
+            cols[k] = c
+            new_lu[k] = a
+            new_li[k] = b
+            du += a - lu[c]
+            di += b - li[c]
+            k += 1
+    centers[s, 0] = oc0
+    centers[s, 1] = oc1
+    centers[s, 2] = oc2
+    radii[s] = orr
+    return k, du, di
+
+
+@njit
+def column_state(start, z, x0, y0, h, nx, ny, centers, radii):
+    """Per-column union and intersection lengths and the shape's total length.
+
+    Returns (lu (nx*ny,), li (nx*ny,), shape length sum).
+    """
+    n = radii.shape[0]
+    lu = np.zeros(nx * ny)
+    li = np.zeros(nx * ny)
+    idx = np.arange(n)
+    lo = np.empty(max(n, 1))
+    hi = np.empty(max(n, 1))
+    ls = 0.0
+    for i in range(nx):
+        px = x0 + i * h
+        for j in range(ny):
+            py = y0 + j * h
+            c = i * ny + j
+            a0 = start[c]
+            for p in range((start[c + 1] - a0) // 2):
+                ls += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
+            a, b = _column_lengths(start, z, c, px, py, centers, radii, idx, n, lo, hi)
+            lu[c] = a
+            li[c] = b
+    return lu, li, ls
+
+
+@njit
+def iou_pattern_search(start, z, x0, y0, h, nx, ny, centers, radii, step, step_min, max_sweeps, rmin,
+                       active):
+    """Coordinate pattern search on centres and radii maximising the exact column IoU.
+
+    Each active ball in turn tries ``+-step`` on x, y, z and r (and repeats a
+    successful move while it keeps improving); a ball's step halves after a
+    sweep without improvement, and the search ends when every step is below
+    ``step_min`` or after ``max_sweeps`` sweeps.  IoU is ``V_i / (V_s + V_u
+    - V_i)`` with column volumes exact in z (see :func:`column_overlap`).
+
+    Parameters
+    ----------
+    centers : (n, 3) float, modified in place
+    radii : (n,) float, modified in place
+    step : (n,) float, initial step per ball, modified
+    active : (n,) bool, which balls may move
+
+    Returns
+    -------
+    iou : float, final column IoU;  evaluations : int
+    """
+    n = radii.shape[0]
+    lu, li, ls = column_state(start, z, x0, y0, h, nx, ny, centers, radii)
+    vu = lu.sum()
+    vi = li.sum()
+    idx = np.empty(max(n, 1), np.int64)
+    lo = np.empty(max(n, 1))
+    hi = np.empty(max(n, 1))
+    cap = nx * ny
+    cols = np.empty(cap, np.int64)
+    nlu = np.empty(cap)
+    nli = np.empty(cap)
+    evals = 0
+    iou = vi / (ls + vu - vi)
+    for sweep in range(max_sweeps):
+        any_big = False
+        for s in range(n):
+            if not active[s] or step[s] < step_min:
+                continue
+            any_big = True
+            moved = False
+            for d in range(8):
+                ax = d // 2
+                sg = 1.0 if d % 2 == 0 else -1.0
+                for rep in range(4):
+                    nc = centers[s].copy()
+                    nr = radii[s]
+                    if ax < 3:
+                        nc[ax] += sg * step[s]
+                    else:
+                        nr += sg * step[s]
+                        if nr < rmin:
+                            break
+                    k, du, di = _trial(start, z, x0, y0, h, nx, ny, centers, radii, s, nc[0], nc[1], nc[2],
+                                       nr, lu, li, idx, lo, hi, cols, nlu, nli)
+                    evals += 1
+                    if k < 0:
+                        break
+                    v = (vi + di) / (ls + vu + du - vi - di)
+                    if v > iou + 1e-12:
+                        iou = v
+                        vu += du
+                        vi += di
+                        for q in range(k):
+                            lu[cols[q]] = nlu[q]
+                            li[cols[q]] = nli[q]
+                        centers[s, 0] = nc[0]
+                        centers[s, 1] = nc[1]
+                        centers[s, 2] = nc[2]
+                        radii[s] = nr
+                        moved = True
+                    else:
+                        break
+            if not moved:
+                step[s] *= 0.5
+        if not any_big:
+            break
+    # recompute from scratch (removes drift of the running sums)
+    lu, li, ls = column_state(start, z, x0, y0, h, nx, ny, centers, radii)
+    vu = lu.sum()
+    vi = li.sum()
+    return vi / (ls + vu - vi), evals
+
+
+@njit
+def union_distance_grid(nx, ny, nz, centers, radii):
+    """``min_i (|p - c_i| - r_i)`` at the voxel centres ``p = (i, j, k)`` ((nx, ny, nz) float32).
+
+    Centres and radii in voxel units; a ball only writes within ``r + 2`` voxels
+    of its centre, elsewhere the value is a large positive number.
+    """
+    out = np.full((nx, ny, nz), 1e9, np.float32)
+    for s in range(radii.shape[0]):
+        cx = centers[s, 0]
+        cy = centers[s, 1]
+        cz = centers[s, 2]
+        r = radii[s]
+        reach = r + 2.0
+        for i in range(max(0, int(cx - reach)), min(nx, int(cx + reach) + 2)):
+            for j in range(max(0, int(cy - reach)), min(ny, int(cy + reach) + 2)):
+                for k in range(max(0, int(cz - reach)), min(nz, int(cz + reach) + 2)):
+                    d = np.sqrt((i - cx) ** 2 + (j - cy) ** 2 + (k - cz) ** 2) - r
+                    if d < out[i, j, k]:
+                        out[i, j, k] = d
+    return out

@@ -163,6 +163,93 @@ def axial(grid: FitGrid, n: int):
     return centers, radii
 
 
+def axial_medial(grid: FitGrid, n: int, axis=None):
+    """``n`` inscribed balls centred on a principal axis, equally spaced between its medial ends.
+
+    For a solid of revolution the balls centred on the axis and touching the
+    surface have the solid as their envelope, so these balls converge on it
+    as ``n`` grows (unlike cross-section radii).  The radius at an axis
+    point is its distance to the surface (the distance transform); the end
+    centres are the innermost axis points whose balls reach farthest towards
+    each tip (``t - r`` least, ``t + r`` greatest, within half a voxel).
+
+    Parameters
+    ----------
+    axis : int, optional
+        Principal axis index (0: smallest moment, the long axis; default).
+
+    Returns centres (n, 3) and radii (n,) in voxel units.
+    """
+    from scipy import ndimage
+
+    solid = grid.solid
+    _, axes = np.linalg.eigh(0.5 * (solid.inertia_unit + solid.inertia_unit.T))
+    a = axes[:, 0 if axis is None else int(axis)]
+    com_v = (solid.com - grid.origin) / grid.pitch
+    pts = np.argwhere(grid.inside).astype(float)
+    t = (pts - com_v) @ a
+    ts = np.arange(t.min(), t.max() + 0.25, 0.25)
+    P = com_v + ts[:, None] * a
+    rad = -ndimage.map_coordinates(grid.sd, P.T, order=1, mode="nearest")
+    ok = rad > 0.5
+    if ok.sum() < 1:
+        return axial(grid, n)
+    ts, rad = ts[ok], rad[ok]
+    # innermost points whose balls reach (within half a voxel) as far as any towards each tip
+    lo, hi = ts - rad, ts + rad
+    t0 = ts[lo <= lo.min() + 0.5].max()
+    t1 = ts[hi >= hi.max() - 0.5].min()
+    if t1 < t0:
+        t0 = t1 = ts[np.argmax(rad)]
+    tk = np.full(1, ts[np.argmax(rad)]) if n == 1 else np.linspace(t0, t1, n)
+    rk = np.maximum(np.interp(tk, ts, rad), 0.5)
+    return com_v + tk[:, None] * a, rk
+
+
+def kmeans_start(grid: FitGrid, n: int, seed=0, inflate=1.15):
+    """Centroidal (k-means) layout of the inside voxels; radii from the distance transform, inflated.
+
+    Returns centres (n, 3) and radii (n,) in voxel units.
+    """
+    from scipy.cluster.vq import kmeans2
+
+    pts = np.argwhere(grid.inside).astype(float)
+    if len(pts) > 40_000:
+        pts = pts[np.random.default_rng(seed).choice(len(pts), 40_000, replace=False)]
+    cen, _ = kmeans2(pts, n, seed=seed, minit="++")
+    ii = np.clip(np.round(cen).astype(int), 0, np.array(grid.dims) - 1)
+    return cen, np.maximum(-grid.sd[tuple(ii.T)], 1.0) * inflate
+
+
+def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
+    """Move the ``k`` balls that add least to the IoU to the deepest uncovered inside points.
+
+    Each moved ball is placed, in turn, at the inside voxel farthest from the
+    union and the surface (the maximum of the distance transform of the
+    uncovered inside region), with that distance as its radius.
+
+    Returns centres (n, 3) and radii (n,) in voxel units (copies).
+    """
+    from scipy import ndimage
+
+    c = np.array(centers_v, float)
+    r = np.array(radii_v, float)
+    order = np.argsort(contributions)[:k]
+    keep = np.ones(len(r), bool)
+    keep[order] = False
+    for s in order:
+        d = K.union_distance_grid(*grid.dims, np.ascontiguousarray(c[keep]), np.ascontiguousarray(r[keep]))
+        unc = grid.inside & (d > 0)
+        if not unc.any():
+            break
+        dt = ndimage.distance_transform_edt(unc)
+        p = np.unravel_index(int(np.argmax(dt)), grid.dims)
+        c[s] = np.array(p, float)
+        r[s] = max(float(dt[p]), 1.0)
+        keep[s] = True
+    return c, r
+
+
 def axial_start(grid: FitGrid, n: int, jitter=0.3, seed=0):
     """:func:`axial` with centres moved ``jitter`` voxels at random, so an optimiser can leave the axis."""
     c, r = axial(grid, n)
@@ -229,3 +316,80 @@ def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 5
                            options={"maxiter": int(iters), "maxcor": 20, "ftol": 1e-12, "gtol": 1e-10})
             x = res.x
     return x[: 3 * n].reshape(n, 3), x[3 * n:]
+
+
+# ---------------------------------------------------------------- exact-IoU refinement
+class ColumnGrid:
+    """Vertical columns through a :class:`~msm.fitting.solid.Solid` for exact-in-z IoU searches.
+
+    Parameters
+    ----------
+    solid : Solid
+    columns : int
+        Columns across the larger horizontal extent.
+    margin : float
+        Extra room around the shape's box (fraction of its extent) that balls may grow into.
+    """
+
+    def __init__(self, solid, columns=160, margin=0.15):
+        from .solid import _JX, _JY
+
+        blo, bhi = solid.bounds
+        ext = bhi - blo
+        h = float(max(ext[0], ext[1])) / columns
+        pad = int(np.ceil(margin * float(ext.max()) / h)) + 2
+        self.h = h
+        self.x0 = float(blo[0] - pad * h + 0.5 * h + _JX * h)
+        self.y0 = float(blo[1] - pad * h + 0.5 * h + _JY * h)
+        self.nx = int(np.ceil(ext[0] / h)) + 2 * pad
+        self.ny = int(np.ceil(ext[1] / h)) + 2 * pad
+        self.solid = solid
+        self.start, self.z = K.column_hits(solid.tris, self.x0, self.y0, h, self.nx, self.ny)
+
+    def fits(self, centers, radii):
+        """Whether every ball's footprint lies on the grid."""
+        c = np.asarray(centers, float)
+        r = np.asarray(radii, float)
+        lo_ok = (c[:, 0] - r >= self.x0) & (c[:, 1] - r >= self.y0)
+        hi_ok = (c[:, 0] + r <= self.x0 + (self.nx - 1) * self.h) & (c[:, 1] + r <= self.y0 + (self.ny - 1) * self.h)
+        return bool(np.all(lo_ok & hi_ok))
+
+    def iou(self, centers, radii):
+        c = np.ascontiguousarray(centers, float).reshape(-1, 3)
+        r = np.ascontiguousarray(radii, float).reshape(-1)
+        if not self.fits(c, r):  # balls off the grid: the solid's own (padded) columns
+            vs, vu, vi = self.solid.overlap(c, r, columns=self.nx - 1)
+            return float(vi / (vs + vu - vi))
+        vs, vu, vi = K.column_overlap(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny, c, r)
+        return float(vi / (vs + vu - vi))
+
+    def contributions(self, centers, radii):
+        """IoU lost when each ball alone is removed ((n,) float)."""
+        c = np.ascontiguousarray(centers, float).reshape(-1, 3)
+        r = np.ascontiguousarray(radii, float).reshape(-1)
+        full = self.iou(c, r)
+        out = np.empty(len(r))
+        for s in range(len(r)):
+            keep = np.arange(len(r)) != s
+            out[s] = full - self.iou(c[keep], r[keep])
+        return out
+
+    def refine(self, centers, radii, *, step=0.08, step_min=None, sweeps=40, rmin=None, active=None):
+        """Pattern search on the exact column IoU (see :func:`~msm.fitting._kernels.iou_pattern_search`).
+
+        ``step`` is the initial move as a fraction of each ball's radius;
+        ``step_min`` (default a fifth of the column spacing) ends the search.
+
+        Returns centres (n, 3), radii (n,) and the column IoU; the input is not modified.
+        """
+        c = np.array(centers, float).reshape(-1, 3)
+        r = np.array(radii, float).reshape(-1)
+        if not self.fits(c, r):
+            return c, r, self.iou(c, r)
+        st = np.maximum(step * r, self.h)
+        act = np.ones(len(r), bool) if active is None else np.asarray(active, bool)
+        smin = 0.2 * self.h if step_min is None else float(step_min)
+        rmin = 0.5 * self.h if rmin is None else float(rmin)
+        v, _ = K.iou_pattern_search(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny,
+                                    c, r, st, smin, int(sweeps), rmin, act)
+        return c, r, float(v)
