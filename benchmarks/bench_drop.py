@@ -37,13 +37,13 @@ def run(body, skip_far=True):
                     record_every=1e-3, skip_far=skip_far)
 
 
-def timed(body, skip_far, repeats=5):
+def timed(body, skip_far, repeats=9):
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
         r = run(body, skip_far)
         times.append(time.perf_counter() - t)
-    return statistics.median(times), r
+    return statistics.median(times), min(times), r
 
 
 def main():
@@ -54,7 +54,7 @@ def main():
           f"I = {np.array2string(body.inertia_principal, precision=4)} kg m^2")
     rows = []
     for skip in (True, False):
-        t, r = timed(body, skip)
+        t, tmin, r = timed(body, skip)
         rows.append((skip, t, r))
         com_ratio = r.impacts[0].rebound_speed / r.impacts[0].impact_speed
         print(f"skip far bodies={skip!s:5}: run {t:.4f} s (median of 5), "

@@ -72,12 +72,13 @@ class Material:
 
 
 LIBRARY: dict[str, Material] = {m.name: m for m in [
-    Material("apple", 4.66e6, 0.31, 801.0, restitution=0.6, friction=0.35,
+    Material("apple", 4.66e6, 0.31, 801.0, restitution=0.6, friction=0.35, rolling_friction=0.03,
              bruise_susceptibility=3.0e-6,
              source="E, nu, density, friction: the founding paper (Mohsenin 1986 data); "
                     "restitution 0.6 chosen inside the 0.4-0.7 the paper gives "
                     "(apple-apple 0.65, apple-foam 0.47-0.61 in the 'Luli' calibration, "
-                    "doi:10.7671/j.issn.1001-411X.202403013); bruise susceptibility 3 cm^3/J "
+                    "doi:10.7671/j.issn.1001-411X.202403013); rolling friction 0.03 (same "
+                    "calibration: apple-apple 0.032, apple-foam 0.017-0.029); bruise susceptibility 3 cm^3/J "
                     "(Stropek & Golacki 2020, pears on a rigid plate; apples 1-7 cm^3/J)"),
     Material("rubber_adrub", 3.0e6, 0.31, 1043.84, restitution=0.62, friction=0.5,
              source="Lichtensteiger et al. (1988) ADRUB balls via the founding paper, Table 1; "
@@ -86,10 +87,10 @@ LIBRARY: dict[str, Material] = {m.name: m for m in [
              source="structural steel handbook values"),
     Material("wood", 11e9, 0.3, 600.0, restitution=1.0, friction=0.4,
              source="Wood Handbook (USDA FPL 2010), oak/pine along the grain, ~11 GPa"),
-    Material("foam_pad", 2.4e6, 0.1, 100.0, restitution=0.47, friction=0.61,
+    Material("foam_pad", 2.4e6, 0.1, 100.0, restitution=0.47, friction=0.61, rolling_friction=0.029,
              source="closed-cell polyethylene foam, 100 kg/m^3: E from Gibson & Ashby, Cellular "
                     "Solids (1997), E/E_s = (rho/rho_s)^2 with LDPE E_s 0.2 GPa, rho_s 920; "
-                    "apple-foam restitution 0.47 and friction 0.61 (high-density foam, 'Luli' "
+                    "apple-foam restitution 0.47, friction 0.61, rolling friction 0.029 (high-density foam, 'Luli' "
                     "calibration). Treated as a half-space: a thin pad bottoms out sooner"),
     Material("rubber_pad", 5.0e6, 0.45, 1200.0, restitution=0.7, friction=0.8,
              source="soft natural-rubber sheet, typical catalogue values (E 2-10 MPa)"),
@@ -118,8 +119,8 @@ class Pair:
     ``effective_modulus`` E* = 1 / ((1 - nu1^2)/E1 + (1 - nu2^2)/E2) and
     ``effective_shear_modulus`` G* = 1 / ((2 - nu1)/G1 + (2 - nu2)/G2)
     (Mindlin).  A material's restitution and friction are its values against
-    a rigid plate; the pair's, unless overridden, are the compliance-weighted
-    means of the two materials' values: the body that deforms dissipates, so
+    a rigid plate; the pair's (restitution, friction, rolling friction), unless
+    overridden, are the compliance-weighted means of the two materials' values: the body that deforms dissipates, so
     an apple on steel keeps the apple's numbers and two equal materials keep
     theirs.
     """
@@ -153,7 +154,7 @@ def pair(a, b, *, restitution=None, friction=None, rolling_friction=None) -> Pai
     if friction is None:
         friction = (ca * a.friction + cb * b.friction) / (ca + cb)
     if rolling_friction is None:
-        rolling_friction = max(a.rolling_friction, b.rolling_friction)
+        rolling_friction = (ca * a.rolling_friction + cb * b.rolling_friction) / (ca + cb)
     if not (0.0 <= restitution <= 1.0):
         raise ValueError(f"pair restitution must lie in [0, 1], got {restitution!r}")
     if friction < 0:

@@ -6,7 +6,8 @@ import numpy as np
 from msm import quaternion as quat
 
 
-def body_forces_reference(body, pos, q, vel, w_world, planes, E_star, G_star, zeta, mu, shear, law="hertz_tsuji"):
+def body_forces_reference(body, pos, q, vel, w_world, planes, E_star, G_star, zeta, mu, shear, law="hertz_tsuji",
+                          mu_roll=0.0):
     """Force and torque on one body from sphere-plane contacts (numpy, per contact).
 
     planes: list of (point, unit normal). shear: (S, P, 3) spring history (projected, not advanced).
@@ -48,6 +49,13 @@ def body_forces_reference(body, pos, q, vel, w_world, planes, E_star, G_star, ze
             f_psc = fn * n + ft
             f_ps += f_psc
             M_tps += np.cross(r_psc, ft)
+            if fn > 0:  # rolling (constant torque) and twisting (Hertz patch, full slip) resistance
+                w_n = np.dot(w_world, n) * n
+                w_r = w_world - w_n
+                if mu_roll > 0 and np.linalg.norm(w_r) > 0:
+                    M_tps -= mu_roll * fn * r * w_r / np.linalg.norm(w_r)
+                if mu > 0 and np.linalg.norm(w_n) > 0:
+                    M_tps -= 3 * np.pi / 16 * mu * fn * np.sqrt(r * delta) * w_n / np.linalg.norm(w_n)
         f_p += f_ps
         M_p += np.cross(d_ps, f_ps) + M_tps
     return f_p, M_p

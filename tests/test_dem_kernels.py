@@ -41,7 +41,9 @@ def test_per_sphere_sums_match_numpy_reference(seed):
                           st["sph_first"], st["sph_off"], st["sph_rad"], pp, pn, params, st["shear"],
                           st["force"], st["torque"], st["sph_force"], st["sph_point"])
     f_ref, m_ref = body_forces_reference(body, pos, q, vel, w, planes, pr.effective_modulus,
-                                         pr.effective_shear_modulus, zeta, mu, shear0)
+                                         pr.effective_shear_modulus, zeta, mu, shear0,
+                                         mu_roll=pr.rolling_friction)
+    assert pr.rolling_friction > 0
     assert np.abs(f_ref).max() > 0  # something touched
     assert np.allclose(st["force"][0], f_ref, rtol=1e-9, atol=1e-9 * np.abs(f_ref).max())
     assert np.allclose(st["torque"][0], m_ref, rtol=1e-9, atol=1e-9 * np.abs(m_ref).max())

@@ -120,7 +120,7 @@ def test_free_fall_follows_g_t2_over_2():
 def test_elastic_frictionless_multisphere_conserves_energy_over_five_bounces():
     x = np.linspace(-0.03, 0.03, 4)
     body = MultiSphere(np.c_[x, 0.01 * x, np.zeros(4)], [0.02, 0.025, 0.022, 0.018], density=801.0)
-    r = msm.drop(body, 0.05, orientation=[10.0, 25.0, 0.0], contact="hertz", friction=0.0,
+    r = msm.drop(body, 0.05, orientation=[10.0, 25.0, 0.0], contact="hertz", friction=0.0, rolling_friction=0.0,
                  duration=1.2, record_every=2e-4)
     assert len(r.impacts) >= 5
     total = r.kinetic_energy + r.elastic_energy + r.potential_energy

@@ -156,13 +156,21 @@ class ContactCurvature:
         return np.ascontiguousarray(np.concatenate([self.r_eff[None], np.moveaxis(self.point, -1, 0)]), float)
 
     @classmethod
-    def from_support(cls, support, *, eps=DEFAULT_EPS, max_radius=None, source=""):
+    def from_support(cls, support, *, eps=DEFAULT_EPS, max_radius=None, min_radius=None, source=""):
+        """Radii are clipped to [min_radius, max_radius]: by default 0.2 and 10 times the
+        mean support distance along the six axis directions.  The lower bound matters for
+        scanned or carved meshes, whose creases (marching-cube steps, hull edges) would
+        give radii of micrometres that no fruit has and that make the contact needle-sharp.
+        """
         u = _grid_directions().reshape(-1, 3)
         R1, R2, pt = principal_radii(support, u, eps)
+        axes = np.concatenate([np.eye(3), -np.eye(3)])
         if max_radius is None:
-            max_radius = 10.0 * float(support(np.eye(3)).max())
-        R1 = np.clip(R1, 1e-6, max_radius)
-        R2 = np.clip(R2, 1e-6, max_radius)
+            max_radius = 10.0 * float(support(axes).max())
+        if min_radius is None:
+            min_radius = 0.2 * float(support(axes).mean())
+        R1 = np.clip(R1, min_radius, max_radius)
+        R2 = np.clip(R2, min_radius, max_radius)
         Re = equivalent_radius(R1, R2)
         sh = (N_THETA, N_PHI)
         return cls(np.ascontiguousarray(Re.reshape(sh)), R1.reshape(sh), R2.reshape(sh), source,

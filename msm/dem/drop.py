@@ -52,7 +52,8 @@ def _initial_velocity(velocity):
 
 def prepare_drop(body, height, *, surface="steel", material="apple", orientation=None,
                  contact="hertz_tsuji", dt=None, seed=None, velocity=None, angular_velocity=None,
-                 gravity=G, restitution=None, friction=None, allow_unstable_dt=False, curvature=None):
+                 gravity=G, restitution=None, friction=None, allow_unstable_dt=False, curvature=None,
+                 rolling_friction=None):
     """Validate the inputs and build the kernel state; returns a dict (see :func:`drop`)."""
     if not isinstance(body, MultiSphere):
         raise TypeError(f"body must be an msm.MultiSphere, got {type(body).__name__}; "
@@ -64,7 +65,8 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
     law = _contact.law_code(contact)
     mat = _materials.get(material)
     surf = _surface_material(surface)
-    pr = _materials.pair(mat, surf, restitution=restitution, friction=friction)
+    pr = _materials.pair(mat, surf, restitution=restitution, friction=friction,
+                         rolling_friction=rolling_friction)
     zeta = _contact.damping_ratio(contact, pr.restitution)
     q0 = _quat.as_quaternion(orientation, seed=seed)
     R0 = _quat.to_matrix(q0)
@@ -141,7 +143,8 @@ def _curvature_table(curvature, body):
 def drop(body, height, *, surface="steel", material="apple", orientation=None, contact="hertz_tsuji",
          dt=None, duration=None, record_every=None, seed=None, velocity=None, angular_velocity=None,
          gravity=G, restitution=None, friction=None, record_contacts=False, max_duration=5.0,
-         allow_unstable_dt=False, skip_far=True, curvature=None) -> DropResult:
+         allow_unstable_dt=False, skip_far=True, curvature=None, rolling_friction=None,
+         min_impact_speed=None) -> DropResult:
     """Drop a multi-sphere body onto a horizontal plane and simulate every bounce.
 
     Parameters
@@ -168,8 +171,13 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
         default: 1/25 of the contact time.
     velocity : float (downward speed) or (3,) m/s, optional; angular_velocity (3,) rad/s world.
     gravity : float, m/s^2
-    restitution, friction : float, optional
-        Override the pair's coefficients.
+    restitution, friction, rolling_friction : float, optional
+        Override the pair's coefficients (rolling friction: the constant-torque
+        rolling resistance that lets a rocking fruit come to rest).
+    min_impact_speed : float, m/s, optional
+        Contacts that start slower than this are settling (rocking, chatter), not
+        impacts: they are counted in ``params["settling_contacts"]`` and left out
+        of ``impacts``.  Default: 2% of the first impact's speed.
     record_contacts : bool
         Also record per-sub-sphere contact forces and points.
     allow_unstable_dt : bool
@@ -191,7 +199,8 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
     prep = prepare_drop(body, height, surface=surface, material=material, orientation=orientation,
                         contact=contact, dt=dt, seed=seed, velocity=velocity,
                         angular_velocity=angular_velocity, gravity=gravity, restitution=restitution,
-                        friction=friction, allow_unstable_dt=allow_unstable_dt, curvature=curvature)
+                        friction=friction, allow_unstable_dt=allow_unstable_dt, curvature=curvature,
+                        rolling_friction=rolling_friction)
     st, dt, lim = prep["state"], prep["dt"], prep["limits"]
     if record_every is None:
         record_every = lim.contact_time / 25.0
@@ -292,7 +301,8 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
                 quiet_since = None
     return _build_result(body, prep, frames, record_contacts, height=height, surface=surface,
                          material=material, contact=contact, stride=stride,
-                         at_rest=quiet_since is not None and duration is None)
+                         at_rest=quiet_since is not None and duration is None,
+                         min_impact_speed=min_impact_speed)
 
 
 def _name(x):
@@ -300,7 +310,7 @@ def _name(x):
 
 
 def _build_result(body, prep, frames, record_contacts, *, height, surface, material, contact, stride,
-                  at_rest):
+                  at_rest, min_impact_speed=None):
     st, dt = prep["state"], prep["dt"]
     cat = {k: np.concatenate(v) for k, v in frames.items() if v}
     ke, el, pe = cat["ke"][:, 0], cat["el"][:, 0], cat["pe"][:, 0]
@@ -308,14 +318,21 @@ def _build_result(body, prep, frames, record_contacts, *, height, surface, mater
     impacts = []
     mat = prep["material"]
     n_imp = int(st["n_impacts"][0])
+    if min_impact_speed is None:
+        min_impact_speed = 0.02 * max(-st["impacts"][0, 0, _engine.I_VIN], 0.0) if n_imp else 0.0
+    settling = 0
     for k in range(n_imp):
         row = st["impacts"][0, k]
         vin, vout = row[_engine.I_VIN], row[_engine.I_VOUT]
-        last_open = (k == n_imp - 1) and st["imp_state"][0, 0] == 1.0 and at_rest
-        rebound = 0.0 if last_open else max(vout, 0.0)
+        if k > 0 and -vin < min_impact_speed:
+            settling += 1   # rocking or chatter while settling, not a bounce
+            continue
+        # the body was still touching when the run stopped: it did not rebound
+        still_touching = (k == n_imp - 1) and st["imp_state"][0, 0] == 1.0 and st["imp_state"][0, 1] == 0.0
+        rebound = 0.0 if still_touching else max(vout, 0.0)
         absorbed = row[_engine.I_EIN] - row[_engine.I_EOUT]
         impacts.append(Impact(
-            index=k, t_start=float(row[_engine.I_TSTART]), t_end=float(row[_engine.I_TEND]),
+            index=len(impacts), ended=not still_touching, t_start=float(row[_engine.I_TSTART]), t_end=float(row[_engine.I_TEND]),
             peak_normal_force=float(row[_engine.I_PEAKF]),
             contact_time=float(row[_engine.I_TEND] - row[_engine.I_TSTART]),
             max_deformation=float(row[_engine.I_MAXDEF]), impact_speed=float(max(-vin, 0.0)),
@@ -334,7 +351,9 @@ def _build_result(body, prep, frames, record_contacts, *, height, surface, mater
               "dt_critical": lim.critical, "contact_time_hertz": lim.contact_time,
               "rayleigh_time": lim.rayleigh, "at_rest": bool(at_rest), "gravity": float(-prep["gravity"][2]),
               "orientation": [float(x) for x in prep["q0"]],
-              "curvature_correction": prep["curvature"] is not None}
+              "curvature_correction": prep["curvature"] is not None,
+              "rolling_friction": prep["pair"].rolling_friction,
+              "min_impact_speed": float(min_impact_speed), "settling_contacts": settling}
     kw = {}
     if record_contacts:
         sf, sp = cat["sf"], cat["sp"]

@@ -39,8 +39,8 @@ import numpy as np
 from .._jit import njit
 
 # columns of the per (body, plane) contact parameter table
-P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN = 0, 1, 2, 3, 4
-N_PARAMS = 5
+P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN, P_MUR = 0, 1, 2, 3, 4, 5
+N_PARAMS = 6
 # columns of the per-body impact table
 (I_TSTART, I_TEND, I_PEAKF, I_PEAKFT, I_MAXDEF, I_VIN, I_VOUT, I_EIN, I_EOUT,
  I_PX, I_PY, I_PZ) = range(12)
@@ -191,6 +191,46 @@ def tangential_force(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, fn, mu, zeta, m
     return ftx, fty, ftz, sx, sy, sz, 0.5 * kt * (sx * sx + sy * sy + sz * sz)
 
 
+@njit(inline="always")
+def rolling_torque(m_roll, m_twist, wx, wy, wz, nx, ny, nz, dt, i_min):
+    """Rolling and twisting resistance of a body's contacts with one plane.
+
+    Rolling: a constant torque opposing the spin about axes in the tangent plane,
+    of magnitude ``m_roll`` = sum_c mu_r F_n R (the directional constant-torque
+    model, Ai et al. 2011, Powder Technol. 206:269, "model A"), with
+    w_r = w - (w . n) n.  Twisting: ``m_twist`` = sum_c (3 pi / 16) mu F_n a, the
+    full-slip torque of a Hertzian patch of radius a = sqrt(R d) against spin
+    about the normal (Lubkin 1951; Johnson, Contact Mechanics, 1985, section
+    7.3); without it a point contact lets a fruit spin on its base for ever.
+    Each is capped so that one step can at most stop that spin (|M| dt <= I_min
+    |w|), never reverse it; ``dt = 0`` (a force evaluation without a step) is not
+    capped.  Returns the torque (mx, my, mz) on the body, world frame.
+    """
+    wn = wx * nx + wy * ny + wz * nz
+    rx = wx - wn * nx
+    ry = wy - wn * ny
+    rz = wz - wn * nz
+    mx = my = mz = 0.0
+    w = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if m_roll > 0.0 and w > 0.0:
+        m = m_roll
+        if dt > 0.0:
+            m = min(m, i_min * w / dt)
+        mx -= m * rx / w
+        my -= m * ry / w
+        mz -= m * rz / w
+    if m_twist > 0.0 and wn != 0.0:
+        m = m_twist
+        if dt > 0.0:
+            m = min(m, i_min * abs(wn) / dt)
+        if wn < 0.0:
+            m = -m
+        mx -= m * nx
+        my -= m * ny
+        mz -= m * nz
+    return mx, my, mz
+
+
 @njit
 def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                 pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
@@ -200,15 +240,17 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
     ``R`` (3, 3) must hold the rotation matrix of ``quat[b]`` (the caller has it).
 
     force, torque: (B, 3) world; sph_force, sph_point: (S, 3) per sub-sphere
-    (force on the sphere and its last contact point); out: (8,) running
+    (force on the sphere and its last contact point); out: (8 + 2 P,) running
     per-body totals: [normal force, tangential x, y, z, max overlap, elastic
-    energy, any contact, max overlap fraction].
+    energy, any contact, max overlap fraction], then per plane the summed
+    rolling and twisting resistance torques (N m) of its contacts.
     """
     # angular velocity, world: R (L / I)
     iix = 1.0 / inertia[b, 0]
     iiy = 1.0 / inertia[b, 1]
     iiz = 1.0 / inertia[b, 2]
     imass = 1.0 / mass[b]
+    i_min = min(inertia[b, 0], min(inertia[b, 1], inertia[b, 2]))
     wbx = Lb[b, 0] * iix
     wby = Lb[b, 1] * iiy
     wbz = Lb[b, 2] * iiz
@@ -274,6 +316,9 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             msx += ry * ftz - rz * fty
             msy += rz * ftx - rx * ftz
             msz += rx * fty - ry * ftx
+            if fn > 0.0:  # rolling and twisting resistance, summed per plane (applied below)
+                out[8 + 2 * p] += params[b, p, P_MUR] * fn * rad
+                out[9 + 2 * p] += 0.1875 * math.pi * params[b, p, P_MU] * fn * math.sqrt(rad * d)
             out[0] += fn
             out[1] += ftx
             out[2] += fty
@@ -299,6 +344,13 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
         tx += dy * fsz - dz * fsy + msx
         ty += dz * fsx - dx * fsz + msy
         tz += dx * fsy - dy * fsx + msz
+    for p in range(P):
+        if out[8 + 2 * p] > 0.0 or out[9 + 2 * p] > 0.0:
+            mrx, mry, mrz = rolling_torque(out[8 + 2 * p], out[9 + 2 * p], wx, wy, wz, pl_normal[p, 0],
+                                           pl_normal[p, 1], pl_normal[p, 2], dt, i_min)
+            tx += mrx
+            ty += mry
+            tz += mrz
     force[b, 0] = fx
     force[b, 1] = fy
     force[b, 2] = fz
@@ -364,6 +416,7 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
     iiy = 1.0 / inertia[b, 1]
     iiz = 1.0 / inertia[b, 2]
     imass = 1.0 / mass[b]
+    i_min = min(inertia[b, 0], min(inertia[b, 1], inertia[b, 2]))
     wbx = Lb[b, 0] * iix
     wby = Lb[b, 1] * iiy
     wbz = Lb[b, 2] * iiz
@@ -400,7 +453,9 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
                 px = cx - gap * nx
                 py = cy - gap * ny
                 pz = cz - gap * nz
-            if d / sph_rad[s] > out[7]:
+            # with the true shape's support point (K >= 4) the spheres do not touch the plane;
+            # a fitted sphere that protrudes past the true surface must not trip the overlap check
+            if curv.shape[1] < 4 and d / sph_rad[s] > out[7]:
                 out[7] = d / sph_rad[s]
         # outward normal of the body at the contact, body frame: R^T (-n)
         ubn0 = -(R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz)
@@ -464,9 +519,14 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         fx += cfx
         fy += cfy
         fz += cfz
-        tx += ay * cfz - az * cfy
-        ty += az * cfx - ax * cfz
-        tz += ax * cfy - ay * cfx
+        mrx = mry = mrz = 0.0
+        if fn > 0.0:
+            mrx, mry, mrz = rolling_torque(params[b, p, P_MUR] * fn * rad,
+                                           0.1875 * math.pi * params[b, p, P_MU] * fn * math.sqrt(rad * dmax),
+                                           wx, wy, wz, nx, ny, nz, dt, i_min)
+        tx += ay * cfz - az * cfy + mrx
+        ty += az * cfx - ax * cfz + mry
+        tz += ax * cfy - ay * cfx + mrz
         sph_force[sdeep, 0] += cfx
         sph_force[sdeep, 1] += cfy
         sph_force[sdeep, 2] += cfz
@@ -551,7 +611,7 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     """
     B = pos.shape[0]
     R = np.empty((3, 3))
-    out = np.zeros(8)
+    out = np.zeros(8 + 2 * pl_point.shape[0])
     v_half = np.empty(3)
     L_half = np.empty(3)
     nrec = 0
@@ -567,7 +627,7 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
             pos[b, 2] += dt * vel[b, 2]
             free_rotation(quat[b], Lb[b], inertia[b], dt)
             quat_to_matrix(quat[b], R)  # the pose at the end of the step, for forces and kick
-            for k in range(8):
+            for k in range(out.shape[0]):
                 out[k] = 0.0
             if skip_far and _clear_of_planes(b, pos, bound_r, pl_point, pl_normal):
                 for k in range(3):
@@ -726,8 +786,9 @@ def compute_forces(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
                    pl_point, pl_normal, params, shear, force, torque, sph_force, sph_point):
     """Forces of the current state (before the first step); the springs do not advance."""
     R = np.empty((3, 3))
-    out = np.zeros(8)
+    out = np.zeros(8 + 2 * pl_point.shape[0])
     for b in range(pos.shape[0]):
+        out[:] = 0.0
         quat_to_matrix(quat[b], R)
         body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                     pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,
@@ -740,7 +801,7 @@ def compute_forces_merged(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
                           curv_state):
     """:func:`compute_forces` with the curvature correction (:func:`merged_body_forces`)."""
     R = np.empty((3, 3))
-    out = np.zeros(8)
+    out = np.zeros(8 + 2 * pl_point.shape[0])
     for b in range(pos.shape[0]):
         quat_to_matrix(quat[b], R)
         merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,

@@ -20,6 +20,10 @@ class Impact:
     """One impact (one contact episode of the body with the surface).
 
     Units: N, s, m, m/s, J, m^3; ``impact_point_body`` is in the body frame (m).
+    ``contact_time`` is the time the normal force is positive.  ``ended`` is False
+    for a last contact that never let go (the body came to rest on the surface):
+    its rebound speed and restitution are then 0 and its contact time runs to
+    the end of the run.
     """
 
     index: int
@@ -35,6 +39,7 @@ class Impact:
     impact_point_body: list
     peak_tangential_force: float = 0.0
     bruise_volume: float | None = None
+    ended: bool = True
 
 
 _SERIES = ("time", "position", "orientation", "velocity", "angular_velocity", "normal_force",
@@ -117,9 +122,12 @@ class DropResult:
                  "      e   absorbed (mJ)  bruise (mm^3)"]
         for i in self.impacts:
             bruise = "-" if i.bruise_volume is None else f"{i.bruise_volume * 1e9:.1f}"
+            contact = f"{i.contact_time * 1e3:13.3f}" if i.ended else f"{'rests':>13}"
+            rebound = (f"{i.rebound_speed:12.3f} {i.restitution:6.3f}" if i.ended
+                       else f"{'-':>12} {'-':>6}")
             lines.append(f"{i.index:2d} {i.t_start * 1e3:8.2f} {i.peak_normal_force:11.2f} "
-                         f"{i.contact_time * 1e3:13.3f} {i.max_deformation * 1e3:12.3f} "
-                         f"{i.impact_speed:11.3f} {i.rebound_speed:12.3f} {i.restitution:6.3f} "
+                         f"{contact} {i.max_deformation * 1e3:12.3f} "
+                         f"{i.impact_speed:11.3f} {rebound} "
                          f"{i.absorbed_energy * 1e3:15.2f} {bruise:>14}")
         if not self.impacts:
             lines.append(" (no impact)")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .engine import N_IMPACT, N_PARAMS, P_ESTAR, P_GSTAR, P_KLIN, P_MU, P_ZETA
+from .engine import N_IMPACT, N_PARAMS, P_ESTAR, P_GSTAR, P_KLIN, P_MU, P_MUR, P_ZETA
 
 __all__ = ["flatten_bodies", "contact_params", "min_effective_mass"]
 
@@ -71,4 +71,5 @@ def contact_params(pairs, zetas, k_linear=None) -> np.ndarray:
             out[b, p, P_ZETA] = zetas[b][p]
             out[b, p, P_MU] = pr.friction
             out[b, p, P_KLIN] = 0.0 if k_linear is None else k_linear[b][p]
+            out[b, p, P_MUR] = pr.rolling_friction
     return out
