@@ -58,6 +58,49 @@ def test_ray_parity_occupancy_matches_analytic_sphere():
     assert np.array_equal(occ[far], (d < R)[far])
 
 
+def test_union_distance_grid_matches_numpy():
+    rng = np.random.default_rng(1)
+    c = rng.uniform(3, 12, (4, 3))
+    r = rng.uniform(1, 4, 4)
+    got = K.union_distance_grid(16, 15, 14, c, r)
+    p = np.indices((16, 15, 14)).reshape(3, -1).T
+    ref = (np.linalg.norm(p[:, None] - c[None], axis=2) - r[None]).min(axis=1).reshape(16, 15, 14)
+    near = ref <= 1.0  # the kernel writes only within r + 2 of each centre
+    np.testing.assert_allclose(got[near], ref[near], atol=1e-5)
+    assert np.all(got[~near] > 1.0 - 1e-5)
+
+
+def test_column_grid_iou_and_pattern_search_recover_a_sphere():
+    from msm.fitting.methods import ColumnGrid
+
+    R = 0.03
+    solid = Solid(shapes.sphere(R))
+    cg = ColumnGrid(solid, columns=80)
+    # a ball of radius r at the centre: IoU = (r / R)^3 (sphere inside sphere)
+    assert cg.iou([[0, 0, 0]], [0.8 * R]) == pytest.approx(0.8 ** 3, rel=5e-3)
+    assert cg.iou([[0, 0, 0]], [0.8 * R]) == pytest.approx(M.iou_volumes(solid, [[0, 0, 0]], [0.8 * R])[0], rel=2e-3)
+    # from a shrunk, shifted ball the exact-IoU search finds the sphere itself
+    c, r, v = cg.refine([[0.004, -0.003, 0.002]], [0.8 * R], step=0.1, sweeps=200)
+    assert r[0] == pytest.approx(R, rel=0.01)
+    assert np.linalg.norm(c[0]) < 0.01 * R
+    assert v > 0.99
+
+
+def test_medial_axis_start_is_the_spheroid_envelope():
+    # balls on the axis of a prolate spheroid touching it: r(x) = b sqrt(1 - x^2 / (a^2 - b^2)), |x| <= (a^2 - b^2)/a
+    from msm.fitting.methods import FitGrid, axial_medial
+
+    a, b = 0.045, 0.030
+    solid = Solid(shapes.spheroid(a, b, b, subdivisions=4))
+    g = FitGrid(solid, target_voxels=60_000)
+    cv, rv = axial_medial(g, 7)
+    cw, rw = g.to_world(cv, rv)
+    x = cw[:, 0]
+    assert np.all(np.abs(cw[:, 1:]) < 0.5 * g.pitch)
+    assert np.max(np.abs(x)) == pytest.approx((a * a - b * b) / a, abs=2 * g.pitch)
+    np.testing.assert_allclose(rw, b * np.sqrt(np.clip(1 - x ** 2 / (a * a - b * b), 0, 1)), atol=1.0 * g.pitch)
+
+
 # ------------------------------------------------------------------ metrics with known answers
 def test_metrics_sphere_inside_sphere():
     R, r = 0.03, 0.015
@@ -208,7 +251,7 @@ def test_bad_meshes():
 
 
 # ------------------------------------------------------------------ real scans (YCB replicas: shape only)
-@pytest.mark.parametrize("name", ["ycb_014_lemon", "ycb_017_orange"])
+@pytest.mark.parametrize("name", ["ycb_014_lemon", "ycb_017_orange", "ycb_012_strawberry"])
 def test_real_scans_meet_target(name):
     path = os.path.join(MESHES, name + ".ply")
     model, rep = msm.fit(path, n=10)

@@ -169,7 +169,7 @@ def axial_medial(grid: FitGrid, n: int, axis=None):
     For a solid of revolution the balls centred on the axis and touching the
     surface have the solid as their envelope, so these balls converge on it
     as ``n`` grows (unlike cross-section radii).  The radius at an axis
-    point is its distance to the surface (the distance transform); the end
+    point is its exact distance to the mesh; the end
     centres are the innermost axis points whose balls reach farthest towards
     each tip (``t - r`` least, ``t + r`` greatest, within half a voxel).
 
@@ -188,17 +188,22 @@ def axial_medial(grid: FitGrid, n: int, axis=None):
     com_v = (solid.com - grid.origin) / grid.pitch
     pts = np.argwhere(grid.inside).astype(float)
     t = (pts - com_v) @ a
+    import trimesh
+
     ts = np.arange(t.min(), t.max() + 0.25, 0.25)
     P = com_v + ts[:, None] * a
-    rad = -ndimage.map_coordinates(grid.sd, P.T, order=1, mode="nearest")
-    ok = rad > 0.5
+    ok = ndimage.map_coordinates(grid.sd, P.T, order=1, mode="nearest") < -0.5
     if ok.sum() < 1:
         return axial(grid, n)
-    ts, rad = ts[ok], rad[ok]
-    # innermost points whose balls reach (within half a voxel) as far as any towards each tip
+    ts = ts[ok]
+    # exact distance to the surface (the voxel distance transform is too coarse near the tips)
+    _, dist, _ = trimesh.proximity.closest_point(solid.mesh, grid.origin + (com_v + ts[:, None] * a) * grid.pitch)
+    rad = dist / grid.pitch
+    # innermost points whose balls reach as far as any towards each tip (beyond them t + r is flat)
     lo, hi = ts - rad, ts + rad
-    t0 = ts[lo <= lo.min() + 0.5].max()
-    t1 = ts[hi >= hi.max() - 0.5].min()
+    tol = 0.005 * float(hi.max() - lo.min())  # facets of the mesh make the flat part wobble
+    t0 = ts[lo <= lo.min() + tol].max()
+    t1 = ts[hi >= hi.max() - tol].min()
     if t1 < t0:
         t0 = t1 = ts[np.argmax(rad)]
     tk = np.full(1, ts[np.argmax(rad)]) if n == 1 else np.linspace(t0, t1, n)
