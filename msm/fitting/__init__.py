@@ -18,8 +18,12 @@
 Methods: ``"axial"`` (Favier et al. 1999), ``"greedy"`` (inscribed balls of
 the distance transform, greedy set cover of the volume; Li, Xu & Meng 2015),
 ``"optimize"`` (L-BFGS-B on a soft symmetric-difference loss, from the
-better of the other two) and ``"auto"`` (``optimize``, plus a comparison of
-starts; the report says what was used).
+greedy balls) and ``"auto"`` (several starts -- greedy, inscribed balls on
+the medial axis, Favier's axial layout, k-means of the inside, the ``n - 1``
+fit plus a ball when known -- optimised on a coarse grid, the balls that add
+least moved to the largest uncovered regions, then the winner and the greedy
+start optimised on the fine grid and the better by exact column IoU kept;
+the report says which start won).
 
 Mass properties come from the *shape* (its exact polyhedral mass, centre of
 mass and inertia at ``density``) unless ``mass_from="spheres"``.  With
