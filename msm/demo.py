@@ -17,7 +17,10 @@ Two sources of one fruit shape are taken through every stage:
 3. **drop**: each model, with the density of apple flesh (801 kg/m^3, the
    YCB scan is a plastic replica: only its shape is used), falls 20 cm onto
    steel and onto a soft foam pad (:func:`msm.drop`, as captured: the
-   photos' or the scan's z up, the default Hertz-Tsuji contact).
+   photos' or the scan's z up, the default Hertz-Tsuji contact), with the
+   multi-sphere correction (``curvature=`` the captured solid): the plane
+   contact takes the true shape's support point and local curvature, so the
+   peak force does not grow with the number of spheres that touch at once.
 4. **replay**: all four drops go into one Rerun recording, side by side with
    a floor each, as a many-body trajectory (:func:`msm.replay.save_rrd`).
 
@@ -90,6 +93,21 @@ class _Source:
     fits: list = field(default_factory=list)   # dicts, one per n tried
     body: object = None                        # the chosen MultiSphere
     report: object = None                      # its FitReport
+    curvature: object = None                   # ContactCurvature of the true shape (fit frame)
+
+    def contact_curvature(self, body):
+        """The true shape's contact curvature in ``body``'s frame (built once per frame).
+
+        Every fit takes its mass properties from the shape, so every N shares one
+        principal frame and one table.
+        """
+        from .dem.curvature import ContactCurvature
+
+        c = self.curvature
+        if c is None or not (np.allclose(c[0], body.frame_rotation) and np.allclose(c[1], body.frame_offset)):
+            table = ContactCurvature.from_mesh(self.shape, body)
+            self.curvature = c = (body.frame_rotation.copy(), body.frame_offset.copy(), table)
+        return c[2]
 
 
 def _check_inputs(images, mesh):
@@ -168,7 +186,7 @@ def _fit_ladder(src: _Source, p, bar, say):
             body, rep = msm.fit(src.shape, n=n, target_voxels=int(p["target_voxels"]), name=src.key)
         wall = time.perf_counter() - t0
         quick = msm.drop(body, p["height"], surface=p["surfaces"][0], orientation=_orientation(body),
-                         duration=_first_impact_window(p["height"]))
+                         duration=_first_impact_window(p["height"]), curvature=src.contact_curvature(body))
         peak = quick.first.peak_normal_force if quick.first else float("nan")
         row = {"source": src.key, "n": int(n), "iou": float(rep.iou), "fit_seconds": float(rep.seconds),
                "metric_seconds": float(rep.eval_seconds), "wall_seconds": float(wall),
@@ -222,6 +240,7 @@ def _drops(sources, p, bar):
             bar.describe(f"drop {src.key} on {surf}")
             r = msm.drop(src.body, p["height"], surface=surf, material="apple",
                          orientation=_orientation(src.body), record_contacts=True,
+                         curvature=src.contact_curvature(src.body),
                          record_every=p["record_every"], max_duration=p["duration"])
             out.append((src, surf, r))
             bar.update()
