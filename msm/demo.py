@@ -68,6 +68,7 @@ DEFAULTS = dict(
     diameter_m=0.075,            # assumed width of the photographed apple across its axis
     resolution=64,               # capture voxels along the longest extent
     target_voxels=40_000,        # fitting grid (msm.fit default 160 000)
+    method="optimize",           # greedy start refined (msm.fit's "auto" tries five starts: slower)
     record_every=2e-4,           # s, recording and replay stride
     duration=1.0,                # s simulated per drop (the first bounces; at most, earlier at rest)
 )
@@ -183,7 +184,8 @@ def _fit_ladder(src: _Source, p, bar, say):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            body, rep = msm.fit(src.shape, n=n, target_voxels=int(p["target_voxels"]), name=src.key)
+            body, rep = msm.fit(src.shape, n=n, method=p["method"], target_voxels=int(p["target_voxels"]),
+                                name=src.key)
         wall = time.perf_counter() - t0
         quick = msm.drop(body, p["height"], surface=p["surfaces"][0], orientation=_orientation(body),
                          duration=_first_impact_window(p["height"]), curvature=src.contact_curvature(body))
