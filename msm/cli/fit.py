@@ -31,6 +31,13 @@ def add_parser(subparsers):
     p.add_argument("--units", choices=["m", "cm", "mm", "in"], default=None,
                    help="mesh length unit (default: inferred from the size, with a warning)")
     p.add_argument("--n-max", type=int, default=100, help="largest n a --tol search may use")
+    p.add_argument("--for-drop", type=float, metavar="HEIGHT",
+                   help="choose N by the drop instead of the shape: the smallest N whose first-impact "
+                        "peak force, contact time and restitution from HEIGHT (m) change by at most "
+                        "--tol to the next N (msm.studies.fit_for_drop)")
+    p.add_argument("--surface", default="steel", help="surface for --for-drop (default steel)")
+    p.add_argument("--curvature", action="store_true",
+                   help="with --for-drop: drop with the multi-sphere curvature correction")
     p.add_argument("--report", help="also write the report as JSON here")
     p.add_argument("--export", action="append", default=[], choices=["liggghts", "yade", "demengine"],
                    help="also write this format next to the model (repeatable)")
@@ -69,9 +76,26 @@ def run(args) -> int:
     if out.parent and not out.parent.exists():
         raise FileNotFoundError(f"{out.parent}: output folder does not exist")
     shape = _shape_from_input(Path(args.mesh), args.units)
-    model, report = msm.fit(shape, n=args.n, tol=args.tol, method=args.method, metric=args.metric,
-                            density=args.density, mass=args.mass, mass_from=args.mass_from,
-                            n_max=args.n_max, name=Path(args.mesh).stem)
+    if args.for_drop is not None:
+        from msm.studies import fit_for_drop
+
+        if args.tol is None:
+            raise ValueError("--for-drop needs --tol (the allowed change of the drop results, e.g. 0.02)")
+        if not args.for_drop > 0:
+            raise ValueError(f"--for-drop height must be positive (m), got {args.for_drop}")
+        ns = tuple(n for n in (1, 2, 3, 5, 8, 13, 20, 32, 50, 100) if n <= args.n_max)
+        model, report, info = fit_for_drop(shape, args.for_drop, tol=args.tol, method=args.method,
+                                           ns=ns, surface=args.surface, density=args.density,
+                                           mass=args.mass, curvature=args.curvature)
+        for row in info["sweep"]:
+            print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                   for k, v in row.items()))
+        print(f"drop from {args.for_drop} m onto {args.surface}: N = {info['n']} "
+              + ("converged" if info["converged"] else f"NOT converged within {args.tol} by N = {ns[-1]}"))
+    else:
+        model, report = msm.fit(shape, n=args.n, tol=args.tol, method=args.method, metric=args.metric,
+                                density=args.density, mass=args.mass, mass_from=args.mass_from,
+                                n_max=args.n_max, name=Path(args.mesh).stem)
     model.save(out)
     written = [str(out)]
     if args.report:
