@@ -81,6 +81,15 @@ def test_chung_ooi_test4_oblique_sliding_regime(angle_deg):
     # spin about -y: the friction on the contact point (below the centre) opposes +x sliding
     assert r.angular_velocity[-1, 1] == pytest.approx(2.5 * mu * (1 + e) * vn / R, rel=1e-2)
     assert r.velocity[-1, 2] == pytest.approx(e * vn, rel=1e-2)
+    # rebound angle of the contact patch, atan((v_t' - R w') / v_n'); the digitised Chung & Ooi
+    # curve (Kratos) gives 47.79 deg at 60 and 84.52 deg at 85 degrees
+    patch = r.velocity[-1, 0] - R * r.angular_velocity[-1, 1]
+    angle = math.degrees(math.atan2(patch, r.velocity[-1, 2]))
+    theory = math.degrees(math.atan2(vt - 3.5 * mu * (1 + e) * vn, e * vn))
+    assert angle == pytest.approx(theory, rel=1e-2)
+    digitised = {60: 47.79, 85: 84.52}
+    if angle_deg in digitised:
+        assert angle == pytest.approx(digitised[angle_deg], rel=1e-2)
 
 
 def test_chung_ooi_test4_small_angle_sticks_like_the_reference():
