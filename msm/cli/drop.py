@@ -25,6 +25,10 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, help="seed for --orientation random")
     p.add_argument("--restitution", type=float, help="override the pair's restitution")
     p.add_argument("--friction", type=float, help="override the pair's friction")
+    p.add_argument("--curvature", nargs="?", const=True, metavar="MESH",
+                   help="multi-sphere correction: one Hertz contact with the true shape's curvature; "
+                        "MESH is the shape the model was fitted to (without it, the table stored in "
+                        "the model)")
     p.add_argument("--dt", type=float, help="time step (s); automatic by default")
     p.add_argument("--duration", type=float, help="simulated time (s); default until rest")
     p.add_argument("--record-every", type=float, help="recording stride (s)")
@@ -70,7 +74,7 @@ def run(args) -> int:
                           orientation=_orientation(args.orientation), seed=args.seed, contact=args.contact,
                           dt=args.dt, duration=args.duration, record_every=args.record_every,
                           restitution=args.restitution, friction=args.friction,
-                          record_contacts=args.rrd is not None)
+                          record_contacts=args.rrd is not None, curvature=args.curvature)
     print(result.summary())
     if args.json:
         result.to_json(args.json)

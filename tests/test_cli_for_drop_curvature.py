@@ -23,3 +23,24 @@ def test_for_drop_needs_a_tolerance(tmp_path, capsys):
     trimesh.creation.icosphere(subdivisions=2, radius=0.035).export(mesh)
     rc = main(["fit", str(mesh), "--units", "m", "--for-drop", "0.1", "--n", "3", "-o", str(tmp_path / "b.json")])
     assert rc == 2 and "--for-drop needs --tol" in capsys.readouterr().err
+
+
+def test_drop_cli_with_the_curvature_correction_matches_the_api(tmp_path, capsys):
+    """`msm drop MODEL --curvature MESH` is msm.drop(..., curvature=MESH)."""
+    import json
+
+    import msm
+    mesh = tmp_path / "egg.ply"
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+    m.apply_scale([1.4, 1.0, 1.0])
+    m.export(mesh)
+    body, _ = msm.fit(msm.Shape.from_mesh(mesh, units="m"), n=5)
+    model = body.save(tmp_path / "egg.json")
+    out = tmp_path / "r.json"
+    assert main(["drop", str(model), "--height", "0.1", "--curvature", str(mesh), "--json", str(out)]) == 0
+    api = msm.drop(body, 0.1, curvature=str(mesh))
+    cli = json.loads(out.read_text())
+    assert cli["impacts"][0]["peak_normal_force"] == api.first.peak_normal_force
+    assert cli["params"]["curvature_correction"] is True
+    assert main(["drop", str(model), "--curvature"]) == 2       # no table stored in the model
+    assert "curvature=True needs" in capsys.readouterr().err
