@@ -261,6 +261,24 @@ def _sphere_contacts(s, centers, radii, tris, vertices, faces, face_normals, fac
     if m == 0:
         return 0
     wk = np.empty((m, 8))  # scratch rows, only for a sphere in contact
+    return sphere_contacts_scratch(s, centers, radii, tris, vertices, faces, face_normals,
+                                   face_edges, edge_nfaces, vertex_nfaces, tri_tol, w0, write,
+                                   out_sphere, out_feature, out_depth, out_normal, out_point, wk)
+
+
+@njit
+def sphere_contacts_scratch(s, centers, radii, tris, vertices, faces, face_normals, face_edges,
+                            edge_nfaces, vertex_nfaces, tri_tol, w0, write, out_sphere,
+                            out_feature, out_depth, out_normal, out_point, wk):
+    """:func:`_sphere_contacts` without allocations: ``wk`` (>= len(tris), 8) float64 scratch.
+
+    Returns the number of contacts (stored from row ``w0`` with ``write``).
+    """
+    px = centers[s, 0]
+    py = centers[s, 1]
+    pz = centers[s, 2]
+    r = radii[s]
+    r2 = r * r
     m = 0
     for q in range(tris.shape[0]):
         t = tris[q]
@@ -290,18 +308,25 @@ def _sphere_contacts(s, centers, radii, tris, vertices, faces, face_normals, fac
         wk[m, _KEEP] = 0.0
         m += 1
     # sort rows by (kind, index, triangle): deterministic, groups features
-    row = np.empty(8)
+    if m == 0:
+        return 0
     for i in range(1, m):
-        for k in range(8):
-            row[k] = wk[i, k]
+        r0, r1, r2_, r3, r4, r5, r6, r7 = (wk[i, 0], wk[i, 1], wk[i, 2], wk[i, 3], wk[i, 4],
+                                           wk[i, 5], wk[i, 6], wk[i, 7])
         j = i - 1
-        while j >= 0 and (wk[j, _K] > row[_K] or (wk[j, _K] == row[_K] and (
-                wk[j, _I] > row[_I] or (wk[j, _I] == row[_I] and wk[j, _T] > row[_T])))):
+        while j >= 0 and (wk[j, _K] > r0 or (wk[j, _K] == r0 and (
+                wk[j, _I] > r1 or (wk[j, _I] == r1 and wk[j, _T] > r2_)))):
             for k in range(8):
                 wk[j + 1, k] = wk[j, k]
             j -= 1
-        for k in range(8):
-            wk[j + 1, k] = row[k]
+        wk[j + 1, 0] = r0
+        wk[j + 1, 1] = r1
+        wk[j + 1, 2] = r2_
+        wk[j + 1, 3] = r3
+        wk[j + 1, 4] = r4
+        wk[j + 1, 5] = r5
+        wk[j + 1, 6] = r6
+        wk[j + 1, 7] = r7
     i = 0
     while i < m:
         j = i + 1

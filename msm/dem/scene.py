@@ -382,6 +382,15 @@ class Scene:
         B = len(inst)
         S = int(st["sph_first"][-1])
         st["reach"] = st.pop("bound_r")
+        st["inv_mass"] = 1.0 / st["mass"]
+        st["inv_inertia"] = 1.0 / st["inertia"]
+        # body-frame bounding box of each body's spheres: centre and half extents (m)
+        first = st["sph_first"][:-1]
+        lo = np.minimum.reduceat(st["sph_off"] - st["sph_rad"][:, None], first, axis=0)
+        hi = np.maximum.reduceat(st["sph_off"] + st["sph_rad"][:, None], first, axis=0)
+        st["box_c"] = np.ascontiguousarray(0.5 * (lo + hi))
+        st["box_h"] = np.ascontiguousarray(0.5 * (hi - lo))
+        st["pair_body"] = np.zeros(B, np.int8)
         st["body_mat"] = body_mat
         st["sph_body"] = np.repeat(np.arange(B), np.diff(st["sph_first"])).astype(np.int64)
         st["Rm"] = np.empty((B, 3, 3))
@@ -420,6 +429,7 @@ class Scene:
         st["cand_tris"] = np.zeros(0, np.int64)
         st["msh_key"] = np.full((S, E.MAX_MESH_CONTACTS, 2), -1, np.int64)
         st["msh_shear"] = np.zeros((S, E.MAX_MESH_CONTACTS, 3))
+        st["mscr"] = _mesh_scratch(E.MAX_MESH_CONTACTS)
         st["pairs"] = np.zeros((0, 2), np.int32)
         st["pair_shear"] = np.zeros((0, 3))
         st["bout"] = np.zeros((B, E.N_OUT))
@@ -479,8 +489,11 @@ class Scene:
         for k in ("pair_f", "pair_mi", "pair_mj"):
             st[k] = np.zeros((npairs, 3))
         st["pair_q"] = np.zeros((npairs, E.N_Q))
+        pair_body = np.zeros(B, np.int8)
         if npairs:
-            near[st["sph_body"][pairs.reshape(-1)]] = 1
+            pair_body[st["sph_body"][pairs.reshape(-1)]] = 1
+        st["pair_body"] = pair_body
+        near[pair_body != 0] = 1
         if st["has_mesh"]:
             cc = st["cand_counts"]
             cap = max(16, len(st["cand_tris"]), 2 * S)
@@ -491,8 +504,11 @@ class Scene:
                     break
                 cap = int(1.25 * n) + 16
             st["cand_tris"] = tris[:n]
-            has = np.diff(cc) > 0
-            near[st["sph_body"][has]] = 1
+            per = np.diff(cc)
+            near[st["sph_body"][per > 0]] = 1
+            cap = max(E.MAX_MESH_CONTACTS, int(per.max()) if len(per) else 0)
+            if st["mscr"][0].shape[1] < cap:
+                st["mscr"] = _mesh_scratch(cap)
         st["near_list"] = near
         st["pos_build"] = st["pos"].copy()
         st["quat_build"] = st["quat"].copy()
@@ -576,11 +592,13 @@ class Scene:
             threads = 1  # a parallel region costs more than a small scene's step
         if threads is not None:
             numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+        # one thread: the plain-loop kernel (no parallel region per pass and step)
+        kernel = E.steps_serial if numba.get_num_threads() == 1 else E.steps_parallel
         try:
             self._rebuild(st)
             if st.pop("fresh", False):
                 E.initial_forces(st["law"], st["pos"], st["vel"], st["Lb"], st["mass"], st["inertia"],
-                                 st["reach"], st["body_mat"], st["force"], st["torque"], st["Rm"],
+                                 st["inv_mass"], st["inv_inertia"], st["reach"], st["body_mat"], st["force"], st["torque"], st["Rm"],
                                  st["vpred"], st["wpred"], st["sph_first"], st["sph_body"], st["sph_off"],
                                  st["sph_rad"], st["sph_x"], st["params"], st["pl_point"], st["pl_normal"],
                                  st["pl_mat"], st["pairs"], st["pcount"], st["jcount"], st["jlist"])
@@ -593,16 +611,17 @@ class Scene:
                 n = min(CHUNK_STEPS, n_total - done)
                 n_rec = (done + n) // stride - done // stride
                 rec = _rec_buffers(n_rec, B, S if record_contacts else 0)
-                status, steps, got = E.scene_steps(
+                status, steps, got = kernel(
                     n, done, stride, t, dt, st["law"], self.gravity, st["skin"], max_overlap_fraction,
                     gap_steps, st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"], st["inertia"],
-                    st["reach"], st["body_mat"], st["force"], st["torque"], st["Rm"], st["vpred"],
+                    st["inv_mass"], st["inv_inertia"], st["reach"], st["box_c"], st["box_h"],
+                    st["body_mat"], st["force"], st["torque"], st["Rm"], st["vpred"],
                     st["wpred"], st["active"], st["was_active"], st["pos_build"], st["quat_build"],
-                    st["near_list"], st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
+                    st["near_list"], st["pair_body"], st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
                     st["sph_x"], st["sph_force"], st["sph_point"], st["params"], st["pl_point"],
                     st["pl_normal"], st["pl_mat"], st["shear_pl"], st["has_mesh"], st["mesh"],
                     st["feat_mat"], st["cand_counts"], st["cand_tris"], st["msh_key"], st["msh_shear"],
-                    st["pairs"], st["pcount"], st["jcount"], st["jlist"], st["pair_shear"], st["pair_f"],
+                    st["mscr"], st["pairs"], st["pcount"], st["jcount"], st["jlist"], st["pair_shear"], st["pair_f"],
                     st["pair_mi"], st["pair_mj"], st["pair_q"], st["bout"], st["bstat"], st["imp_state"],
                     st["impacts"], st["n_impacts"], st["diss_total"], st["pe_ref"],
                     rec["time"], rec["pos"], rec["quat"], rec["vel"], rec["w"], rec["fn"], rec["ft"],
@@ -777,6 +796,18 @@ def _rec_buffers(n, B, S):
             "ft": np.zeros((n, B)), "def": np.zeros((n, B)), "ke": np.zeros((n, B)),
             "el": np.zeros((n, B)), "pe": np.zeros((n, B)), "diss": np.zeros((n, B)),
             "sf": np.zeros((n if S else 1, max(S, 1), 3)), "sp": np.zeros((n if S else 1, max(S, 1), 3))}
+
+
+def _mesh_scratch(cap):
+    """Per-thread scratch rows of the mesh contacts of one sphere (``cap`` >= its candidates)."""
+    import numba
+
+    from .scene_engine import MAX_MESH_CONTACTS
+
+    T = numba.config.NUMBA_NUM_THREADS
+    return (np.empty((T, cap, 8)), np.empty((T, cap), np.int32), np.empty((T, cap, 2), np.int64),
+            np.empty((T, cap)), np.empty((T, cap, 3)), np.empty((T, cap, 3)),
+            np.empty((T, MAX_MESH_CONTACTS, 3)))
 
 
 def _merge_meshes(meshes):

@@ -10,9 +10,11 @@ tangential spring with history and a Coulomb cap, and the seed sums
     f_ps = sum_c f_psc,   M_t,ps = sum_c r_psc x f_t,psc,
     f_p = sum_s f_ps,     M_p = sum_s (d_ps x f_ps + M_t,ps).
 
-One step is three parallel passes, each writing only its own rows (no shared
-``+=``; the summation order is fixed, so results do not depend on the thread
-count):
+One step is three passes over bodies / pairs, each writing only its own rows (no
+shared ``+=``; the summation order is fixed, so results do not depend on the thread
+count).  The step kernel exists twice from one source (:func:`_make_steps`):
+``steps_serial`` with plain loops (one thread: no parallel region per pass) and
+``steps_parallel`` with ``prange``.
 
 1. over bodies: half kick, drift, free rotation; for a body near anything
    (a plane, the mesh's candidate list or the pair list) the predicted
@@ -24,26 +26,32 @@ count):
    in list order) into ``f_ps``, ``M_t,ps``; the body sums; the second half
    kick; checks, impacts and recording.
 
+A body without sphere pairs does pass 3 right after its pass 1 (it reads no
+other body's rows); only bodies with pairs wait for pass 2.  The hot path
+indexes the (B, ...) arrays directly (no array views, no calls with array
+arguments: each would cost atomic reference counts per body and step).
+
 The effective mass of a pair contact takes both bodies' rotation into account:
 1/m* = 1/m_a + (a_a x n).I_a^-1(a_a x n) + 1/m_b + (a_b x n).I_b^-1(a_b x n),
 ``a`` from each centre of mass to the contact point.
 
-A body whose bounding sphere is clear of every plane and which has neither
-pairs nor mesh candidates skips its sub-spheres (exact).  The Verlet lists stay
-valid while every sphere has moved less than ``skin / 2`` since they were
-built; pass 3 bounds each body's sphere displacement after the next drift and
-returns ``REBUILD`` at the end of a step before that can be exceeded.
+A body with neither pairs nor mesh candidates whose body-frame bounding box
+(of its spheres) is clear of every plane skips its sub-spheres (exact: no
+sphere can touch).  The Verlet lists stay valid while every sphere has moved
+less than ``skin / 2`` since they were built; pass 3 bounds each body's sphere
+displacement after the next drift and returns ``REBUILD`` at the end of a step
+before that can be exceeded.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import prange
+from numba import get_thread_id, prange
 
 from .._jit import pnjit, njit
-from .engine import _kick, free_rotation, kinetic_energy, normal_force, quat_to_matrix
-from .meshsurface import _sphere_contacts
+from .engine import _cos_sin, kinetic_energy, normal_force, quat_to_matrix
+from .meshsurface import sphere_contacts_scratch
 
 # columns of the (M, M, N_PARAMS) material-pair table
 P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN, P_SHARE = range(6)
@@ -105,8 +113,8 @@ def _tangential(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, dt, fn, d, Rc, meff,
 
 
 @njit(inline="always")
-def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rb, mass, inertia,
-                     rad, params, mi, mj, sx, sy, sz, dt):
+def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rm, inv_mass,
+                     inv_inertia, rad, params, mi, mj, sx, sy, sz, dt):
     """One sphere-surface contact (normal ``n`` from the surface to the centre).
 
     ``r`` sphere centre -> contact point, ``d_`` centre of mass -> sphere centre (world).
@@ -121,11 +129,11 @@ def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, R
     ux = ay * nz - az * ny
     uy = az * nx - ax * nz
     uz = ax * ny - ay * nx
-    ubx = Rb[0, 0] * ux + Rb[1, 0] * uy + Rb[2, 0] * uz
-    uby = Rb[0, 1] * ux + Rb[1, 1] * uy + Rb[2, 1] * uz
-    ubz = Rb[0, 2] * ux + Rb[1, 2] * uy + Rb[2, 2] * uz
-    meff = 1.0 / (1.0 / mass[b] + ubx * ubx / inertia[b, 0] + uby * uby / inertia[b, 1]
-                  + ubz * ubz / inertia[b, 2])
+    ubx = Rm[b, 0, 0] * ux + Rm[b, 1, 0] * uy + Rm[b, 2, 0] * uz
+    uby = Rm[b, 0, 1] * ux + Rm[b, 1, 1] * uy + Rm[b, 2, 1] * uz
+    ubz = Rm[b, 0, 2] * ux + Rm[b, 1, 2] * uy + Rm[b, 2, 2] * uz
+    meff = 1.0 / (inv_mass[b] + ubx * ubx * inv_inertia[b, 0] + uby * uby * inv_inertia[b, 1]
+                  + ubz * ubz * inv_inertia[b, 2])
     zeta = params[mi, mj, P_ZETA]
     klin = params[mi, mj, P_KLIN]
     fn, fe, _ = normal_force(law, d, dd, rad, meff, params[mi, mj, P_ESTAR], zeta, klin)
@@ -138,19 +146,90 @@ def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, R
 
 
 @njit(inline="always")
-def _accumulate(out, fn, ftx, fty, ftz, d, rad, el, diss, dd):
-    out[O_FN] += fn
-    out[O_FTX] += ftx
-    out[O_FTY] += fty
-    out[O_FTZ] += ftz
-    if d > out[O_D]:
-        out[O_D] = d
-        out[O_DDEEP] = dd
-    if d / rad > out[O_FRAC]:
-        out[O_FRAC] = d / rad
-    out[O_EL] += el
-    out[O_DISS] += diss
-    out[O_TOUCH] = 1.0
+def _accumulate(bout, b, fn, ftx, fty, ftz, d, rad, el, diss, dd):
+    bout[b, O_FN] += fn
+    bout[b, O_FTX] += ftx
+    bout[b, O_FTY] += fty
+    bout[b, O_FTZ] += ftz
+    if d > bout[b, O_D]:
+        bout[b, O_D] = d
+        bout[b, O_DDEEP] = dd
+    if d / rad > bout[b, O_FRAC]:
+        bout[b, O_FRAC] = d / rad
+    bout[b, O_EL] += el
+    bout[b, O_DISS] += diss
+    bout[b, O_TOUCH] = 1.0
+
+
+@njit(inline="always")
+def _kick_b(b, h, vel, Lb, mass, force, torque, gravity, Rm):
+    """:func:`msm.dem.engine._kick` on row ``b`` of ``Rm`` (same arithmetic)."""
+    hm = h / mass[b]
+    vel[b, 0] += hm * force[b, 0] + h * gravity[0]
+    vel[b, 1] += hm * force[b, 1] + h * gravity[1]
+    vel[b, 2] += hm * force[b, 2] + h * gravity[2]
+    Lb[b, 0] += h * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
+    Lb[b, 1] += h * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
+    Lb[b, 2] += h * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
+
+
+@njit
+def _rot(k, angle, x, y, z, w, l0, l1, l2):
+    """:func:`msm.dem.engine._rotate_axis` on scalars (same arithmetic)."""
+    c, s = _cos_sin(0.5 * angle)
+    cf = c * c - s * s
+    sf = 2.0 * s * c
+    if k == 0:
+        return (w * s + x * c, y * c + z * s, z * c - y * s, w * c - x * s,
+                l0, cf * l1 + sf * l2, -sf * l1 + cf * l2)
+    if k == 1:
+        return (x * c - z * s, w * s + y * c, z * c + x * s, w * c - y * s,
+                -sf * l2 + cf * l0, l1, cf * l2 + sf * l0)
+    return (x * c + y * s, y * c - x * s, w * s + z * c, w * c - z * s,
+            cf * l0 + sf * l1, -sf * l0 + cf * l1, l2)
+
+
+@njit(inline="always")
+def _free_rotation_b(b, quat, Lb, inertia, h):
+    """:func:`msm.dem.engine.free_rotation` of body ``b`` on scalars (same arithmetic),
+    then its rotation matrix into ``Rm[b]`` (:func:`msm.dem.engine.quat_to_matrix`)."""
+    hx = 0.5 * h / inertia[b, 0]
+    hy = 0.5 * h / inertia[b, 1]
+    hz = h / inertia[b, 2]
+    x, y, z, w = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+    l0, l1, l2 = Lb[b, 0], Lb[b, 1], Lb[b, 2]
+    x, y, z, w, l0, l1, l2 = _rot(0, hx * l0, x, y, z, w, l0, l1, l2)
+    x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
+    x, y, z, w, l0, l1, l2 = _rot(2, hz * l2, x, y, z, w, l0, l1, l2)
+    x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
+    x, y, z, w, l0, l1, l2 = _rot(0, hx * l0, x, y, z, w, l0, l1, l2)
+    inv = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)
+    x *= inv
+    y *= inv
+    z *= inv
+    w *= inv
+    quat[b, 0] = x
+    quat[b, 1] = y
+    quat[b, 2] = z
+    quat[b, 3] = w
+    Lb[b, 0] = l0
+    Lb[b, 1] = l1
+    Lb[b, 2] = l2
+
+
+@njit(inline="always")
+def _matrix_b(b, quat, Rm):
+    """:func:`msm.dem.engine.quat_to_matrix` into ``Rm[b]`` (same arithmetic)."""
+    x, y, z, w = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+    Rm[b, 0, 0] = 1 - 2 * (y * y + z * z)
+    Rm[b, 0, 1] = 2 * (x * y - z * w)
+    Rm[b, 0, 2] = 2 * (x * z + y * w)
+    Rm[b, 1, 0] = 2 * (x * y + z * w)
+    Rm[b, 1, 1] = 1 - 2 * (x * x + z * z)
+    Rm[b, 1, 2] = 2 * (y * z - x * w)
+    Rm[b, 2, 0] = 2 * (x * z - y * w)
+    Rm[b, 2, 1] = 2 * (y * z + x * w)
+    Rm[b, 2, 2] = 1 - 2 * (x * x + y * y)
 
 
 @njit
@@ -170,8 +249,8 @@ def rotations(quat, Rm):
 
 
 @njit
-def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel, w, Rm, mass,
-                inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q):
+def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel, w, Rm, inv_mass,
+                inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q):
     """Force of sphere pair ``k`` into its own slots (``pair_f``: on sphere ``i``)."""
     i = pairs[k, 0]
     j = pairs[k, 1]
@@ -218,8 +297,8 @@ def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel,
         ubx = Rm[b, 0, 0] * ux + Rm[b, 1, 0] * uy + Rm[b, 2, 0] * uz
         uby = Rm[b, 0, 1] * ux + Rm[b, 1, 1] * uy + Rm[b, 2, 1] * uz
         ubz = Rm[b, 0, 2] * ux + Rm[b, 1, 2] * uy + Rm[b, 2, 2] * uz
-        inv += (1.0 / mass[b] + ubx * ubx / inertia[b, 0] + uby * uby / inertia[b, 1]
-                + ubz * ubz / inertia[b, 2])
+        inv += (inv_mass[b] + ubx * ubx * inv_inertia[b, 0] + uby * uby * inv_inertia[b, 1]
+                + ubz * ubz * inv_inertia[b, 2])
     meff = 1.0 / inv
     mi = body_mat[bi]
     mj = body_mat[bj]
@@ -262,448 +341,516 @@ def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel,
 
 
 @njit
-def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rb, mass, inertia, params,
-                 mi, mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, dt, out, res):
-    """Contacts of sphere ``s`` with the mesh; adds force/torque to ``res`` (6,).
+def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, inv_mass, inv_inertia,
+                 params, mi, mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, dt, bout,
+                 scr_wk, scr_s, scr_f, scr_d, scr_n, scr_p, scr_sh):
+    """Contacts of sphere ``s`` with its mesh candidates (no allocation: ``scr_*`` are one
+    thread's scratch rows, at least as many as the sphere has candidates).
 
-    Returns 0, or MESH_OVERFLOW when the sphere has more contacts than history slots.
+    Returns (status, fx, fy, fz, mx, my, mz, px, py, pz): the summed force and tangential
+    torque about the sphere centre, and the last contact point; status MESH_OVERFLOW when
+    the sphere has more contacts than history slots.
     """
     (vertices, faces, face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol,
      grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo, tri_cell_hi) = mesh
-    tris = cand_tris[cand_counts[s]:cand_counts[s + 1]]
     nslot = msh_key.shape[1]
-    dummy_i = np.empty(0, np.int32)
-    dummy_f = np.empty((0, 2), np.int64)
-    dummy_d = np.empty(0)
-    dummy_v = np.empty((0, 3))
+    c0 = cand_counts[s]
+    c1 = cand_counts[s + 1]
     m = 0
-    if tris.shape[0] > 0:
-        m = _sphere_contacts(s, sph_x, sph_rad, tris, vertices, faces, face_normals, face_edges,
-                             edge_nfaces, vertex_nfaces, tri_tol, 0, False, dummy_i, dummy_f,
-                             dummy_d, dummy_v, dummy_v)
+    if c1 > c0:
+        m = sphere_contacts_scratch(s, sph_x, sph_rad, cand_tris[c0:c1], vertices, faces,
+                                    face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol, 0,
+                                    True, scr_s, scr_f, scr_d, scr_n, scr_p, scr_wk)
+    fx = fy = fz = mx = my = mz = px = py = pz = 0.0
     if m == 0:
         for q in range(nslot):
             msh_key[s, q, 0] = -1
-        return 0
+        return OK, fx, fy, fz, mx, my, mz, px, py, pz
     if m > nslot:
-        return MESH_OVERFLOW
-    o_s = np.empty(m, np.int32)
-    o_f = np.empty((m, 2), np.int64)
-    o_d = np.empty(m)
-    o_n = np.empty((m, 3))
-    o_p = np.empty((m, 3))
-    _sphere_contacts(s, sph_x, sph_rad, tris, vertices, faces, face_normals, face_edges, edge_nfaces,
-                     vertex_nfaces, tri_tol, 0, True, o_s, o_f, o_d, o_n, o_p)
-    new_shear = np.zeros((m, 3))
+        return MESH_OVERFLOW, fx, fy, fz, mx, my, mz, px, py, pz
     rad = sph_rad[s]
     for c in range(m):
-        kind = o_f[c, 0]
-        idx = o_f[c, 1]
+        kind = scr_f[c, 0]
+        idx = scr_f[c, 1]
         sx = sy = sz = 0.0
         for q in range(nslot):  # history of the same feature
             if msh_key[s, q, 0] == kind and msh_key[s, q, 1] == idx:
                 sx, sy, sz = msh_shear[s, q, 0], msh_shear[s, q, 1], msh_shear[s, q, 2]
                 break
-        nx, ny, nz = o_n[c, 0], o_n[c, 1], o_n[c, 2]
-        rx, ry, rz = o_p[c, 0] - cx, o_p[c, 1] - cy, o_p[c, 2] - cz
+        nx, ny, nz = scr_n[c, 0], scr_n[c, 1], scr_n[c, 2]
+        rx, ry, rz = scr_p[c, 0] - cx, scr_p[c, 1] - cy, scr_p[c, 2] - cz
         mj = feat_mat[kind, idx]
         fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, dd = _surface_contact(
-            law, b, s, o_d[c], nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rb, mass, inertia, rad,
-            params, mi, mj, sx, sy, sz, dt)
-        new_shear[c, 0] = sx
-        new_shear[c, 1] = sy
-        new_shear[c, 2] = sz
+            law, b, s, scr_d[c], nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rm, inv_mass,
+            inv_inertia, rad, params, mi, mj, sx, sy, sz, dt)
+        scr_sh[c, 0] = sx
+        scr_sh[c, 1] = sy
+        scr_sh[c, 2] = sz
         share = params[mi, mj, P_SHARE]
-        _accumulate(out, fn, ftx, fty, ftz, o_d[c], rad, share * el, share * diss, dd)
-        res[0] += fn * nx + ftx
-        res[1] += fn * ny + fty
-        res[2] += fn * nz + ftz
-        res[3] += ry * ftz - rz * fty
-        res[4] += rz * ftx - rx * ftz
-        res[5] += rx * fty - ry * ftx
-        res[6] = o_p[c, 0]
-        res[7] = o_p[c, 1]
-        res[8] = o_p[c, 2]
+        _accumulate(bout, b, fn, ftx, fty, ftz, scr_d[c], rad, share * el, share * diss, dd)
+        fx += fn * nx + ftx
+        fy += fn * ny + fty
+        fz += fn * nz + ftz
+        mx += ry * ftz - rz * fty
+        my += rz * ftx - rx * ftz
+        mz += rx * fty - ry * ftx
+        px = scr_p[c, 0]
+        py = scr_p[c, 1]
+        pz = scr_p[c, 2]
     for q in range(nslot):
         if q < m:
-            msh_key[s, q, 0] = o_f[q, 0]
-            msh_key[s, q, 1] = o_f[q, 1]
-            msh_shear[s, q, 0] = new_shear[q, 0]
-            msh_shear[s, q, 1] = new_shear[q, 1]
-            msh_shear[s, q, 2] = new_shear[q, 2]
+            msh_key[s, q, 0] = scr_f[q, 0]
+            msh_key[s, q, 1] = scr_f[q, 1]
+            msh_shear[s, q, 0] = scr_sh[q, 0]
+            msh_shear[s, q, 1] = scr_sh[q, 1]
+            msh_shear[s, q, 2] = scr_sh[q, 2]
         else:
             msh_key[s, q, 0] = -1
-    return 0
+    return OK, fx, fy, fz, mx, my, mz, px, py, pz
 
 
-@pnjit
-def scene_steps(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap_frac, gap_steps,
-                # bodies
-                pos, quat, vel, Lb, mass, inertia, reach, body_mat, force, torque, Rm,
-                vpred, wpred, active, was_active, pos_build, quat_build, near_list,
-                # sub-spheres
-                sph_first, sph_body, sph_off, sph_rad, sph_x, sph_force, sph_point,
-                params,
-                # planes
-                pl_point, pl_normal, pl_mat, shear_pl,
-                # mesh
-                has_mesh, mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear,
-                # pairs
-                pairs, pcount, jcount, jlist, pair_shear, pair_f, pair_mi, pair_mj, pair_q,
-                # per body bookkeeping
-                bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref,
-                # recording
-                rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
-                rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint, record_contacts):
-    """Advance the scene ``n_steps`` steps of ``dt`` (s) (see the module docstring).
+BOX_MARGIN = 1e-9  # m: a body whose bounding box clears a plane by less still computes its spheres
 
-    ``step0``: global steps done before this call; a frame is recorded after
-    every global step that is a multiple of ``stride``.  ``force``/``torque``
-    (B, 3) hold the forces of the current state on entry and on exit.
-    ``near_list`` (B,) int8: the body has sphere pairs or mesh candidates.
-    ``imp_state`` (B, 8), carried between calls: [impact open, free steps,
-    open impact index, -, -, -, overlap of the previous step, normal force of
-    the previous step].  Returns (status, steps done, frames recorded).
-    """
-    B = pos.shape[0]
-    P = pl_point.shape[0]
-    NPR = pairs.shape[0]
-    nrec = 0
-    for step in range(n_steps):
-        t = t0 + (step + 1) * dt
-        record = (step0 + step + 1) % stride == 0
-        # ---- pass 1: half kick, drift, rotation, predicted velocities, sphere centres
-        for b in prange(B):
-            Rb = Rm[b]
-            _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rb)
-            pos[b, 0] += dt * vel[b, 0]
-            pos[b, 1] += dt * vel[b, 1]
-            pos[b, 2] += dt * vel[b, 2]
-            free_rotation(quat[b], Lb[b], inertia[b], dt)
-            quat_to_matrix(quat[b], Rb)
-            act = near_list[b] != 0
-            if not act:
-                for p in range(P):
-                    gap = ((pos[b, 0] - pl_point[p, 0]) * pl_normal[p, 0]
-                           + (pos[b, 1] - pl_point[p, 1]) * pl_normal[p, 1]
-                           + (pos[b, 2] - pl_point[p, 2]) * pl_normal[p, 2])
-                    if gap < reach[b]:
-                        act = True
-                        break
-            active[b] = 1 if act else 0
-            if act:
-                hm = 0.5 * dt / mass[b]
-                for k in range(3):
-                    vpred[b, k] = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
-                l0 = Lb[b, 0] + 0.5 * dt * (Rb[0, 0] * torque[b, 0] + Rb[1, 0] * torque[b, 1] + Rb[2, 0] * torque[b, 2])
-                l1 = Lb[b, 1] + 0.5 * dt * (Rb[0, 1] * torque[b, 0] + Rb[1, 1] * torque[b, 1] + Rb[2, 1] * torque[b, 2])
-                l2 = Lb[b, 2] + 0.5 * dt * (Rb[0, 2] * torque[b, 0] + Rb[1, 2] * torque[b, 1] + Rb[2, 2] * torque[b, 2])
-                w0 = l0 / inertia[b, 0]
-                w1 = l1 / inertia[b, 1]
-                w2 = l2 / inertia[b, 2]
-                for k in range(3):
-                    wpred[b, k] = Rb[k, 0] * w0 + Rb[k, 1] * w1 + Rb[k, 2] * w2
+
+@njit
+def _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, diss_total, bstat,
+                   sph_first, sph_force, sph_point, pos, Rm):
+    """Impact bookkeeping of body ``b`` for a step where it touches or an impact is open."""
+    touching = bout[b, O_TOUCH] > 0.0
+    if touching:
+        ft = math.sqrt(bout[b, O_FTX] ** 2 + bout[b, O_FTY] ** 2 + bout[b, O_FTZ] ** 2)
+        if imp_state[b, 0] == 0.0:
+            k = int(n_impacts[b])
+            if k >= impacts.shape[1]:
+                bstat[b] = IMPACT_OVERFLOW
+            else:
+                n_impacts[b] += 1
+                imp_state[b, 0] = 1.0
+                imp_state[b, 2] = k
+                vin = bout[b, O_DDEEP]
+                frac = bout[b, O_D] / (vin * dt) if vin > 0.0 else 1.0
+                impacts[b, k, I_TSTART] = t - dt * min(frac, 1.0)
+                impacts[b, k, I_TEND] = t
+                impacts[b, k, I_PEAKF] = 0.0
+                impacts[b, k, I_PEAKFT] = 0.0
+                impacts[b, k, I_MAXDEF] = 0.0
+                impacts[b, k, I_VIN] = vin
+                impacts[b, k, I_VOUT] = 0.0
+                impacts[b, k, I_D0] = diss_total[b] - bout[b, O_DISS]
+                impacts[b, k, I_D1] = diss_total[b]
+        if imp_state[b, 0] == 1.0:
+            k = int(imp_state[b, 2])
+            imp_state[b, 1] = 0.0
+            if bout[b, O_FN] > impacts[b, k, I_PEAKF]:
+                impacts[b, k, I_PEAKF] = bout[b, O_FN]
+                wsum = 0.0
+                px = py = pz = 0.0
                 for s in range(sph_first[b], sph_first[b + 1]):
-                    for k in range(3):
-                        sph_x[s, k] = pos[b, k] + (Rb[k, 0] * sph_off[s, 0] + Rb[k, 1] * sph_off[s, 1]
-                                                   + Rb[k, 2] * sph_off[s, 2])
-        # ---- pass 2: sphere pairs, each into its own slot
-        for k in prange(NPR):
-            pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
-                        mass, inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q)
-        # ---- pass 3: per sphere sums, body sums, second half kick, bookkeeping
-        for b in prange(B):
-            Rb = Rm[b]
-            out = bout[b]
-            for c in range(N_OUT):
-                out[c] = 0.0
-            bstat[b] = OK
-            fx = fy = fz = 0.0
-            tx = ty = tz = 0.0
-            if active[b] != 0:
-                mi = body_mat[b]
-                res = np.zeros(9 if has_mesh else 1)
-                for s in range(sph_first[b], sph_first[b + 1]):
-                    dx = sph_x[s, 0] - pos[b, 0]
-                    dy = sph_x[s, 1] - pos[b, 1]
-                    dz = sph_x[s, 2] - pos[b, 2]
-                    cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
-                    rad = sph_rad[s]
-                    fsx = fsy = fsz = 0.0
-                    msx = msy = msz = 0.0
-                    touched = False
-                    for p in range(P):
-                        nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
-                        gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
-                        d = rad - gap
-                        if d <= 0.0:
-                            shear_pl[s, p, 0] = 0.0
-                            shear_pl[s, p, 1] = 0.0
-                            shear_pl[s, p, 2] = 0.0
-                            continue
-                        rx, ry, rz = -gap * nx, -gap * ny, -gap * nz
-                        mj = pl_mat[p]
-                        fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, ddc = _surface_contact(
-                            law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vpred, wpred, Rb, mass,
-                            inertia, rad, params, mi, mj, shear_pl[s, p, 0], shear_pl[s, p, 1],
-                            shear_pl[s, p, 2], dt)
-                        shear_pl[s, p, 0] = sx
-                        shear_pl[s, p, 1] = sy
-                        shear_pl[s, p, 2] = sz
-                        share = params[mi, mj, P_SHARE]
-                        _accumulate(out, fn, ftx, fty, ftz, d, rad, share * el, share * diss, ddc)
-                        fsx += fn * nx + ftx
-                        fsy += fn * ny + fty
-                        fsz += fn * nz + ftz
-                        msx += ry * ftz - rz * fty
-                        msy += rz * ftx - rx * ftz
-                        msz += rx * fty - ry * ftx
-                        sph_point[s, 0] = cx + rx
-                        sph_point[s, 1] = cy + ry
-                        sph_point[s, 2] = cz + rz
-                        touched = True
-                    if has_mesh:
-                        for c in range(9):
-                            res[c] = 0.0
-                        st = _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vpred,
-                                          wpred, Rb, mass, inertia, params, mi, mesh, feat_mat,
-                                          cand_counts, cand_tris, msh_key, msh_shear, dt, out, res)
-                        if st != OK:
-                            bstat[b] = st
-                        if res[0] != 0.0 or res[1] != 0.0 or res[2] != 0.0:
-                            fsx += res[0]
-                            fsy += res[1]
-                            fsz += res[2]
-                            msx += res[3]
-                            msy += res[4]
-                            msz += res[5]
-                            sph_point[s, 0] = res[6]
-                            sph_point[s, 1] = res[7]
-                            sph_point[s, 2] = res[8]
-                            touched = True
-                    # pair slots: as i (list order), then as j (list order)
-                    for k in range(pcount[s], pcount[s + 1]):
-                        if pair_q[k, Q_D] > 0.0:
-                            fsx += pair_f[k, 0]
-                            fsy += pair_f[k, 1]
-                            fsz += pair_f[k, 2]
-                            msx += pair_mi[k, 0]
-                            msy += pair_mi[k, 1]
-                            msz += pair_mi[k, 2]
-                            _accumulate(out, pair_q[k, Q_FN], pair_q[k, Q_FTX], pair_q[k, Q_FTY],
-                                        pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELI],
-                                        pair_q[k, Q_DSI], pair_q[k, Q_DD])
-                            li = rad - 0.5 * pair_q[k, Q_D]
-                            j = pairs[k, 1]
-                            e = 1.0 / math.sqrt((sph_x[j, 0] - cx) ** 2 + (sph_x[j, 1] - cy) ** 2
-                                                + (sph_x[j, 2] - cz) ** 2)
-                            sph_point[s, 0] = cx + li * e * (sph_x[j, 0] - cx)
-                            sph_point[s, 1] = cy + li * e * (sph_x[j, 1] - cy)
-                            sph_point[s, 2] = cz + li * e * (sph_x[j, 2] - cz)
-                            touched = True
-                    for q in range(jcount[s], jcount[s + 1]):
-                        k = jlist[q]
-                        if pair_q[k, Q_D] > 0.0:
-                            fsx -= pair_f[k, 0]
-                            fsy -= pair_f[k, 1]
-                            fsz -= pair_f[k, 2]
-                            msx += pair_mj[k, 0]
-                            msy += pair_mj[k, 1]
-                            msz += pair_mj[k, 2]
-                            _accumulate(out, pair_q[k, Q_FN], -pair_q[k, Q_FTX], -pair_q[k, Q_FTY],
-                                        -pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELJ],
-                                        pair_q[k, Q_DSJ], pair_q[k, Q_DD])
-                            i = pairs[k, 0]
-                            lj = rad - 0.5 * pair_q[k, Q_D]
-                            e = 1.0 / math.sqrt((sph_x[i, 0] - cx) ** 2 + (sph_x[i, 1] - cy) ** 2
-                                                + (sph_x[i, 2] - cz) ** 2)
-                            sph_point[s, 0] = cx + lj * e * (sph_x[i, 0] - cx)
-                            sph_point[s, 1] = cy + lj * e * (sph_x[i, 1] - cy)
-                            sph_point[s, 2] = cz + lj * e * (sph_x[i, 2] - cz)
-                            touched = True
-                    if not touched:
-                        fsx = fsy = fsz = 0.0
-                    sph_force[s, 0] = fsx
-                    sph_force[s, 1] = fsy
-                    sph_force[s, 2] = fsz
-                    fx += fsx
-                    fy += fsy
-                    fz += fsz
-                    tx += dy * fsz - dz * fsy + msx
-                    ty += dz * fsx - dx * fsz + msy
-                    tz += dx * fsy - dy * fsx + msz
-                was_active[b] = 1
-            elif was_active[b] != 0:  # just left everything: clear the sphere slots once
-                for s in range(sph_first[b], sph_first[b + 1]):
-                    for p in range(P):
-                        shear_pl[s, p, 0] = 0.0
-                        shear_pl[s, p, 1] = 0.0
-                        shear_pl[s, p, 2] = 0.0
-                    for q in range(msh_key.shape[1]):
-                        msh_key[s, q, 0] = -1
-                    sph_force[s, 0] = 0.0
-                    sph_force[s, 1] = 0.0
-                    sph_force[s, 2] = 0.0
-                was_active[b] = 0
-            force[b, 0] = fx
-            force[b, 1] = fy
-            force[b, 2] = fz
-            torque[b, 0] = tx
-            torque[b, 1] = ty
-            torque[b, 2] = tz
-            _kick(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rb)
-            diss_total[b] += out[O_DISS]
-            # ---- checks
-            if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
-                    and math.isfinite(vel[b, 0]) and math.isfinite(vel[b, 1]) and math.isfinite(vel[b, 2])):
-                bstat[b] = BLOWUP_NAN
-            elif out[O_FRAC] > max_overlap_frac:
-                bstat[b] = BLOWUP_OVERLAP
-            # ---- impacts: a contact episode of the body with anything
-            touching = out[O_TOUCH] > 0.0
+                    fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
+                    if fs > 0.0:
+                        wsum += fs
+                        px += fs * (sph_point[s, 0] - pos[b, 0])
+                        py += fs * (sph_point[s, 1] - pos[b, 1])
+                        pz += fs * (sph_point[s, 2] - pos[b, 2])
+                if wsum > 0.0:
+                    px /= wsum
+                    py /= wsum
+                    pz /= wsum
+                    impacts[b, k, I_PX] = Rm[b, 0, 0] * px + Rm[b, 1, 0] * py + Rm[b, 2, 0] * pz
+                    impacts[b, k, I_PY] = Rm[b, 0, 1] * px + Rm[b, 1, 1] * py + Rm[b, 2, 1] * pz
+                    impacts[b, k, I_PZ] = Rm[b, 0, 2] * px + Rm[b, 1, 2] * py + Rm[b, 2, 2] * pz
+            if ft > impacts[b, k, I_PEAKFT]:
+                impacts[b, k, I_PEAKFT] = ft
+            if bout[b, O_D] > impacts[b, k, I_MAXDEF]:
+                impacts[b, k, I_MAXDEF] = bout[b, O_D]
+            impacts[b, k, I_D1] = diss_total[b]
+    if imp_state[b, 0] == 1.0:
+        k = int(imp_state[b, 2])
+        fprev = imp_state[b, 7]
+        if bout[b, O_FN] > 0.0:
+            impacts[b, k, I_TEND] = t
+            impacts[b, k, I_VOUT] = -bout[b, O_DDEEP]
+        elif fprev > 0.0:
             if touching:
-                ft = math.sqrt(out[O_FTX] ** 2 + out[O_FTY] ** 2 + out[O_FTZ] ** 2)
-                if imp_state[b, 0] == 0.0:
-                    k = int(n_impacts[b])
-                    if k >= impacts.shape[1]:
-                        bstat[b] = IMPACT_OVERFLOW
-                    else:
-                        n_impacts[b] += 1
-                        imp_state[b, 0] = 1.0
-                        imp_state[b, 2] = k
-                        vin = out[O_DDEEP]
-                        frac = out[O_D] / (vin * dt) if vin > 0.0 else 1.0
-                        impacts[b, k, I_TSTART] = t - dt * min(frac, 1.0)
-                        impacts[b, k, I_TEND] = t
-                        impacts[b, k, I_PEAKF] = 0.0
-                        impacts[b, k, I_PEAKFT] = 0.0
-                        impacts[b, k, I_MAXDEF] = 0.0
-                        impacts[b, k, I_VIN] = vin
-                        impacts[b, k, I_VOUT] = 0.0
-                        impacts[b, k, I_D0] = diss_total[b] - out[O_DISS]
-                        impacts[b, k, I_D1] = diss_total[b]
-                if imp_state[b, 0] == 1.0:
-                    k = int(imp_state[b, 2])
-                    imp_state[b, 1] = 0.0
-                    if out[O_FN] > impacts[b, k, I_PEAKF]:
-                        impacts[b, k, I_PEAKF] = out[O_FN]
-                        wsum = 0.0
-                        px = py = pz = 0.0
+                impacts[b, k, I_TEND] = t - dt + dt * fprev / (fprev - bout[b, O_FN])
+            else:
+                vsep = -imp_state[b, 3]
+                frac = imp_state[b, 6] / (vsep * dt) if vsep > 0.0 else 1.0
+                impacts[b, k, I_TEND] = t - dt + dt * min(frac, 1.0)
+        if not touching:
+            imp_state[b, 1] += 1.0
+            if imp_state[b, 1] >= gap_steps:
+                imp_state[b, 0] = 0.0
+
+
+@njit
+def _record(b, r, bout, pos, quat, vel, Lb, mass, inertia, inv_inertia, gravity, Rm, active,
+            diss_total, pe_ref, sph_first, sph_force, sph_point, rec_pos, rec_quat, rec_vel, rec_w,
+            rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint,
+            record_contacts):
+    for k in range(3):
+        rec_pos[r, b, k] = pos[b, k]
+        rec_vel[r, b, k] = vel[b, k]
+    for k in range(4):
+        rec_quat[r, b, k] = quat[b, k]
+    wbx = Lb[b, 0] * inv_inertia[b, 0]
+    wby = Lb[b, 1] * inv_inertia[b, 1]
+    wbz = Lb[b, 2] * inv_inertia[b, 2]
+    for k in range(3):
+        rec_w[r, b, k] = Rm[b, k, 0] * wbx + Rm[b, k, 1] * wby + Rm[b, k, 2] * wbz
+    rec_fn[r, b] = bout[b, O_FN]
+    rec_ft[r, b] = math.sqrt(bout[b, O_FTX] ** 2 + bout[b, O_FTY] ** 2 + bout[b, O_FTZ] ** 2)
+    rec_def[r, b] = bout[b, O_D]
+    rec_ke[r, b] = kinetic_energy(b, vel, Lb, mass, inertia)
+    rec_el[r, b] = bout[b, O_EL]
+    rec_diss[r, b] = diss_total[b]
+    rec_pe[r, b] = -mass[b] * (gravity[0] * (pos[b, 0] - pe_ref[b, 0])
+                               + gravity[1] * (pos[b, 1] - pe_ref[b, 1])
+                               + gravity[2] * (pos[b, 2] - pe_ref[b, 2]))
+    if record_contacts:
+        for s in range(sph_first[b], sph_first[b + 1]):
+            for k in range(3):
+                rec_sforce[r, s, k] = sph_force[s, k] if active[b] != 0 else 0.0
+                rec_spoint[r, s, k] = sph_point[s, k]
+
+
+@njit(inline="always")
+def _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force, torque,
+                 gravity, Rm, pos_build, quat_build):
+    """Can a sphere of body ``b`` move ``skin / 2`` from the list build within the next drift?
+
+    Bound: |dp| + 2 reach sin(angle / 2) + dt (|v| + reach |w|), with v, w after the next
+    half kick.  A cheap squared test ((a + b + c)^2 <= 3 (a^2 + b^2 + c^2)) settles most
+    steps without square roots; the decision is the exact bound's.
+    """
+    ex = pos[b, 0] - pos_build[b, 0]
+    ey = pos[b, 1] - pos_build[b, 1]
+    ez = pos[b, 2] - pos_build[b, 2]
+    qd = (quat[b, 0] * quat_build[b, 0] + quat[b, 1] * quat_build[b, 1]
+          + quat[b, 2] * quat_build[b, 2] + quat[b, 3] * quat_build[b, 3])
+    rot2 = max(0.0, 1.0 - qd * qd)
+    hm = 0.5 * dt * inv_mass[b]
+    vv = 0.0
+    for k in range(3):
+        vk = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
+        vv += vk * vk
+    ll = 0.0
+    for k in range(3):
+        lk = Lb[b, k] + 0.5 * dt * (Rm[b, 0, k] * torque[b, 0] + Rm[b, 1, k] * torque[b, 1]
+                                    + Rm[b, 2, k] * torque[b, 2])
+        ll += lk * lk
+    iimax = max(inv_inertia[b, 0], max(inv_inertia[b, 1], inv_inertia[b, 2]))
+    h = 0.5 * skin
+    rr = reach[b] * reach[b]
+    dp2 = ex * ex + ey * ey + ez * ez
+    dt2 = dt * dt
+    # a = |dp|, b = 2 reach sqrt(rot2), c = dt |v| + dt reach |L| / I_min, c^2 <= 2 (dt^2 v^2 + ...)
+    if 3.0 * (dp2 + 4.0 * rr * rot2 + 2.0 * dt2 * (vv + rr * ll * iimax * iimax)) <= h * h * 0.999999:
+        return False
+    disp = math.sqrt(dp2) + 2.0 * reach[b] * math.sqrt(rot2)
+    disp += dt * (math.sqrt(vv) + reach[b] * math.sqrt(ll) * iimax)
+    return disp > h
+
+
+@njit
+def _worst(bstat):
+    """The status of a step: the first failure in body order, else REBUILD, else OK."""
+    worst = OK
+    for b in range(bstat.shape[0]):
+        if bstat[b] != OK and (worst == OK or worst == REBUILD):
+            worst = bstat[b]
+    return worst
+
+
+def _make_steps(parallel):
+    """The step kernel, plain loops (``parallel=False``: no parallel region per pass and
+    step, for one thread) or ``prange`` over bodies and pairs (each iteration writes only
+    its own rows, so the results are the same for any thread count)."""
+    loop = prange if parallel else range
+
+    @njit(parallel=parallel)
+    def steps(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap_frac, gap_steps,
+              pos, quat, vel, Lb, mass, inertia, inv_mass, inv_inertia, reach, box_c, box_h,
+              body_mat, force, torque, Rm, vpred, wpred, active, was_active, pos_build,
+              quat_build, near_list, pair_body,
+              sph_first, sph_body, sph_off, sph_rad, sph_x, sph_force, sph_point, params,
+              pl_point, pl_normal, pl_mat, shear_pl,
+              has_mesh, mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, mscr,
+              pairs, pcount, jcount, jlist, pair_shear, pair_f, pair_mi, pair_mj, pair_q,
+              bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref,
+              rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
+              rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint,record_contacts):
+        """Advance the scene ``n_steps`` steps of ``dt`` (s) (see the module docstring).
+
+        ``step0``: global steps done before this call; a frame is recorded after
+        every global step that is a multiple of ``stride``.  ``force``/``torque``
+        (B, 3) hold the forces of the current state on entry and on exit.
+        ``near_list`` (B,) int8: the body has sphere pairs or mesh candidates;
+        ``pair_body`` (B,) int8: it has sphere pairs (its pass 3 waits for pass 2;
+        a body without pairs does pass 3 right after its pass 1).
+        ``imp_state`` (B, 8), carried between calls: [impact open, free steps,
+        open impact index, -, -, -, overlap of the previous step, normal force of
+        the previous step].  ``mscr``: per-thread scratch of the mesh contacts.
+        Returns (status, steps done, frames recorded).
+        """
+        B = pos.shape[0]
+        NPR = pairs.shape[0]
+        P = pl_point.shape[0]
+        nrec = 0
+        countdown = stride - step0 % stride  # steps until the next recorded frame
+        for step in range(n_steps):
+            t = t0 + (step + 1) * dt
+            record = countdown == 1
+            # phase 0: pass 1 of every body and pass 3 of the bodies without pairs;
+            # phase 1 (only with pairs): pass 2, then pass 3 of the bodies with pairs
+            for phase in range(2 if NPR > 0 else 1):
+                if phase == 1:
+                    for k in loop(NPR):
+                        pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred,
+                                    wpred, Rm, inv_mass, inv_inertia, params, pair_shear, pair_f,
+                                    pair_mi, pair_mj, pair_q)
+                for b in loop(B):
+                    if phase == 0:  # ---- pass 1
+                        _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+                        pos[b, 0] += dt * vel[b, 0]
+                        pos[b, 1] += dt * vel[b, 1]
+                        pos[b, 2] += dt * vel[b, 2]
+                        _free_rotation_b(b, quat, Lb, inertia, dt)
+                        _matrix_b(b, quat, Rm)
+                        act = near_list[b] != 0
+                        if not act:
+                            bx = pos[b, 0] + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
+                            by = pos[b, 1] + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
+                            bz = pos[b, 2] + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
+                            for p in range(pl_point.shape[0]):
+                                nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+                                gap = (bx - pl_point[p, 0]) * nx + (by - pl_point[p, 1]) * ny + (bz - pl_point[p, 2]) * nz
+                                ext = (abs(Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz) * box_h[b, 0]
+                                       + abs(Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz) * box_h[b, 1]
+                                       + abs(Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz) * box_h[b, 2])
+                                if gap - ext < BOX_MARGIN:
+                                    act = True
+                                    break
+                        active[b] = 1 if act else 0
+                        if act:
+                            hm = 0.5 * dt / mass[b]
+                            for k in range(3):
+                                vpred[b, k] = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
+                            l0 = Lb[b, 0] + 0.5 * dt * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
+                            l1 = Lb[b, 1] + 0.5 * dt * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
+                            l2 = Lb[b, 2] + 0.5 * dt * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
+                            w0 = l0 * inv_inertia[b, 0]
+                            w1 = l1 * inv_inertia[b, 1]
+                            w2 = l2 * inv_inertia[b, 2]
+                            for k in range(3):
+                                wpred[b, k] = Rm[b, k, 0] * w0 + Rm[b, k, 1] * w1 + Rm[b, k, 2] * w2
+                            px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+                            for s in range(sph_first[b], sph_first[b + 1]):
+                                ox, oy, oz = sph_off[s, 0], sph_off[s, 1], sph_off[s, 2]
+                                sph_x[s, 0] = px + (Rm[b, 0, 0] * ox + Rm[b, 0, 1] * oy + Rm[b, 0, 2] * oz)
+                                sph_x[s, 1] = py + (Rm[b, 1, 0] * ox + Rm[b, 1, 1] * oy + Rm[b, 1, 2] * oz)
+                                sph_x[s, 2] = pz + (Rm[b, 2, 0] * ox + Rm[b, 2, 1] * oy + Rm[b, 2, 2] * oz)
+                    if (pair_body[b] != 0) != (phase == 1):
+                        continue
+                    # ---- pass 3
+                    for c in range(N_OUT):
+                        bout[b, c] = 0.0
+                    bstat[b] = OK
+                    fx = fy = fz = 0.0
+                    tx = ty = tz = 0.0
+                    if active[b] != 0:
+                        mi = body_mat[b]
                         for s in range(sph_first[b], sph_first[b + 1]):
-                            fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
-                            if fs > 0.0:
-                                wsum += fs
-                                px += fs * (sph_point[s, 0] - pos[b, 0])
-                                py += fs * (sph_point[s, 1] - pos[b, 1])
-                                pz += fs * (sph_point[s, 2] - pos[b, 2])
-                        if wsum > 0.0:
-                            px /= wsum
-                            py /= wsum
-                            pz /= wsum
-                            impacts[b, k, I_PX] = Rb[0, 0] * px + Rb[1, 0] * py + Rb[2, 0] * pz
-                            impacts[b, k, I_PY] = Rb[0, 1] * px + Rb[1, 1] * py + Rb[2, 1] * pz
-                            impacts[b, k, I_PZ] = Rb[0, 2] * px + Rb[1, 2] * py + Rb[2, 2] * pz
-                    if ft > impacts[b, k, I_PEAKFT]:
-                        impacts[b, k, I_PEAKFT] = ft
-                    if out[O_D] > impacts[b, k, I_MAXDEF]:
-                        impacts[b, k, I_MAXDEF] = out[O_D]
-                    impacts[b, k, I_D1] = diss_total[b]
-            if imp_state[b, 0] == 1.0:
-                k = int(imp_state[b, 2])
-                fprev = imp_state[b, 7]
-                if out[O_FN] > 0.0:
-                    impacts[b, k, I_TEND] = t
-                    impacts[b, k, I_VOUT] = -out[O_DDEEP]
-                elif fprev > 0.0:
-                    if touching:
-                        impacts[b, k, I_TEND] = t - dt + dt * fprev / (fprev - out[O_FN])
-                    else:
-                        vsep = -imp_state[b, 3]
-                        frac = imp_state[b, 6] / (vsep * dt) if vsep > 0.0 else 1.0
-                        impacts[b, k, I_TEND] = t - dt + dt * min(frac, 1.0)
-                if not touching:
-                    imp_state[b, 1] += 1.0
-                    if imp_state[b, 1] >= gap_steps:
-                        imp_state[b, 0] = 0.0
-            imp_state[b, 7] = out[O_FN]
-            imp_state[b, 6] = out[O_D]
-            imp_state[b, 3] = out[O_DDEEP]
-            # ---- will the next drift keep every sphere within skin / 2 of the list?
-            if skin > 0.0 and bstat[b] == OK:
-                ex = pos[b, 0] - pos_build[b, 0]
-                ey = pos[b, 1] - pos_build[b, 1]
-                ez = pos[b, 2] - pos_build[b, 2]
-                qd = (quat[b, 0] * quat_build[b, 0] + quat[b, 1] * quat_build[b, 1]
-                      + quat[b, 2] * quat_build[b, 2] + quat[b, 3] * quat_build[b, 3])
-                disp = math.sqrt(ex * ex + ey * ey + ez * ez) + 2.0 * reach[b] * math.sqrt(max(0.0, 1.0 - qd * qd))
-                hm = 0.5 * dt / mass[b]
-                vv = 0.0
-                for k in range(3):
-                    vk = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
-                    vv += vk * vk
-                ll = 0.0
-                for k in range(3):
-                    lk = Lb[b, k] + 0.5 * dt * (Rb[0, k] * torque[b, 0] + Rb[1, k] * torque[b, 1]
-                                                + Rb[2, k] * torque[b, 2])
-                    ll += lk * lk
-                imin = min(inertia[b, 0], min(inertia[b, 1], inertia[b, 2]))
-                disp += dt * (math.sqrt(vv) + reach[b] * math.sqrt(ll) / imin)
-                if disp > 0.5 * skin:
-                    bstat[b] = REBUILD
-            # ---- recording
+                            cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
+                            dx = cx - pos[b, 0]
+                            dy = cy - pos[b, 1]
+                            dz = cz - pos[b, 2]
+                            rad = sph_rad[s]
+                            fsx = fsy = fsz = 0.0
+                            msx = msy = msz = 0.0
+                            touched = False
+                            for p in range(P):
+                                nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+                                gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
+                                d = rad - gap
+                                if d <= 0.0:
+                                    shear_pl[s, p, 0] = 0.0
+                                    shear_pl[s, p, 1] = 0.0
+                                    shear_pl[s, p, 2] = 0.0
+                                    continue
+                                rx, ry, rz = -gap * nx, -gap * ny, -gap * nz
+                                mj = pl_mat[p]
+                                fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, ddc = _surface_contact(
+                                    law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vpred, wpred, Rm, inv_mass,
+                                    inv_inertia, rad, params, mi, mj, shear_pl[s, p, 0], shear_pl[s, p, 1],
+                                    shear_pl[s, p, 2], dt)
+                                shear_pl[s, p, 0] = sx
+                                shear_pl[s, p, 1] = sy
+                                shear_pl[s, p, 2] = sz
+                                share = params[mi, mj, P_SHARE]
+                                _accumulate(bout, b, fn, ftx, fty, ftz, d, rad, share * el, share * diss, ddc)
+                                fsx += fn * nx + ftx
+                                fsy += fn * ny + fty
+                                fsz += fn * nz + ftz
+                                msx += ry * ftz - rz * fty
+                                msy += rz * ftx - rx * ftz
+                                msz += rx * fty - ry * ftx
+                                sph_point[s, 0] = cx + rx
+                                sph_point[s, 1] = cy + ry
+                                sph_point[s, 2] = cz + rz
+                                touched = True
+                            if has_mesh and cand_counts[s + 1] > cand_counts[s]:
+                                tid = get_thread_id()
+                                st, rfx, rfy, rfz, rmx, rmy, rmz, rpx, rpy, rpz = _mesh_sphere(
+                                    law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vpred, wpred, Rm, inv_mass,
+                                    inv_inertia, params, mi, mesh, feat_mat, cand_counts, cand_tris, msh_key,
+                                    msh_shear, dt, bout, mscr[0][tid], mscr[1][tid], mscr[2][tid], mscr[3][tid],
+                                    mscr[4][tid], mscr[5][tid], mscr[6][tid])
+                                if st != OK:
+                                    bstat[b] = st
+                                if rfx != 0.0 or rfy != 0.0 or rfz != 0.0:
+                                    fsx += rfx
+                                    fsy += rfy
+                                    fsz += rfz
+                                    msx += rmx
+                                    msy += rmy
+                                    msz += rmz
+                                    sph_point[s, 0] = rpx
+                                    sph_point[s, 1] = rpy
+                                    sph_point[s, 2] = rpz
+                                    touched = True
+                            elif has_mesh:
+                                for q in range(msh_key.shape[1]):
+                                    msh_key[s, q, 0] = -1
+                            # pair slots: as i (list order), then as j (list order)
+                            for k in range(pcount[s], pcount[s + 1]):
+                                if pair_q[k, Q_D] > 0.0:
+                                    fsx += pair_f[k, 0]
+                                    fsy += pair_f[k, 1]
+                                    fsz += pair_f[k, 2]
+                                    msx += pair_mi[k, 0]
+                                    msy += pair_mi[k, 1]
+                                    msz += pair_mi[k, 2]
+                                    _accumulate(bout, b, pair_q[k, Q_FN], pair_q[k, Q_FTX], pair_q[k, Q_FTY],
+                                                pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELI],
+                                                pair_q[k, Q_DSI], pair_q[k, Q_DD])
+                                    li = rad - 0.5 * pair_q[k, Q_D]
+                                    j = pairs[k, 1]
+                                    e = 1.0 / math.sqrt((sph_x[j, 0] - cx) ** 2 + (sph_x[j, 1] - cy) ** 2
+                                                        + (sph_x[j, 2] - cz) ** 2)
+                                    sph_point[s, 0] = cx + li * e * (sph_x[j, 0] - cx)
+                                    sph_point[s, 1] = cy + li * e * (sph_x[j, 1] - cy)
+                                    sph_point[s, 2] = cz + li * e * (sph_x[j, 2] - cz)
+                                    touched = True
+                            for q in range(jcount[s], jcount[s + 1]):
+                                k = jlist[q]
+                                if pair_q[k, Q_D] > 0.0:
+                                    fsx -= pair_f[k, 0]
+                                    fsy -= pair_f[k, 1]
+                                    fsz -= pair_f[k, 2]
+                                    msx += pair_mj[k, 0]
+                                    msy += pair_mj[k, 1]
+                                    msz += pair_mj[k, 2]
+                                    _accumulate(bout, b, pair_q[k, Q_FN], -pair_q[k, Q_FTX], -pair_q[k, Q_FTY],
+                                                -pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELJ],
+                                                pair_q[k, Q_DSJ], pair_q[k, Q_DD])
+                                    i = pairs[k, 0]
+                                    lj = rad - 0.5 * pair_q[k, Q_D]
+                                    e = 1.0 / math.sqrt((sph_x[i, 0] - cx) ** 2 + (sph_x[i, 1] - cy) ** 2
+                                                        + (sph_x[i, 2] - cz) ** 2)
+                                    sph_point[s, 0] = cx + lj * e * (sph_x[i, 0] - cx)
+                                    sph_point[s, 1] = cy + lj * e * (sph_x[i, 1] - cy)
+                                    sph_point[s, 2] = cz + lj * e * (sph_x[i, 2] - cz)
+                                    touched = True
+                            if not touched:
+                                fsx = fsy = fsz = 0.0
+                            sph_force[s, 0] = fsx
+                            sph_force[s, 1] = fsy
+                            sph_force[s, 2] = fsz
+                            fx += fsx
+                            fy += fsy
+                            fz += fsz
+                            tx += dy * fsz - dz * fsy + msx
+                            ty += dz * fsx - dx * fsz + msy
+                            tz += dx * fsy - dy * fsx + msz
+                        was_active[b] = 1
+                    elif was_active[b] != 0:  # just left everything: clear the sphere slots once
+                        for s in range(sph_first[b], sph_first[b + 1]):
+                            for p in range(P):
+                                shear_pl[s, p, 0] = 0.0
+                                shear_pl[s, p, 1] = 0.0
+                                shear_pl[s, p, 2] = 0.0
+                            for q in range(msh_key.shape[1]):
+                                msh_key[s, q, 0] = -1
+                            sph_force[s, 0] = 0.0
+                            sph_force[s, 1] = 0.0
+                            sph_force[s, 2] = 0.0
+                        was_active[b] = 0
+                    force[b, 0] = fx
+                    force[b, 1] = fy
+                    force[b, 2] = fz
+                    torque[b, 0] = tx
+                    torque[b, 1] = ty
+                    torque[b, 2] = tz
+                    _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+                    diss_total[b] += bout[b, O_DISS]
+                    # ---- checks
+                    if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
+                            and math.isfinite(vel[b, 0]) and math.isfinite(vel[b, 1]) and math.isfinite(vel[b, 2])):
+                        bstat[b] = BLOWUP_NAN
+                    elif bout[b, O_FRAC] > max_overlap_frac:
+                        bstat[b] = BLOWUP_OVERLAP
+                    # ---- impacts: a contact episode of the body with anything
+                    if bout[b, O_TOUCH] > 0.0 or imp_state[b, 0] == 1.0:
+                        _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, diss_total, bstat,
+                                       sph_first, sph_force, sph_point, pos, Rm)
+                    imp_state[b, 7] = bout[b, O_FN]
+                    imp_state[b, 6] = bout[b, O_D]
+                    imp_state[b, 3] = bout[b, O_DDEEP]
+                    # ---- will the next drift keep every sphere within skin / 2 of the list?
+                    if skin > 0.0 and bstat[b] == OK:
+                        if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
+                                        torque, gravity, Rm, pos_build, quat_build):
+                            bstat[b] = REBUILD
+                    if record:
+                        _record(b, nrec, bout, pos, quat, vel, Lb, mass, inertia, inv_inertia, gravity, Rm, active,
+                                diss_total, pe_ref, sph_first, sph_force, sph_point, rec_pos, rec_quat, rec_vel,
+                                rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss, rec_sforce,
+                                rec_spoint, record_contacts)
             if record:
-                r = nrec
-                for k in range(3):
-                    rec_pos[r, b, k] = pos[b, k]
-                    rec_vel[r, b, k] = vel[b, k]
-                for k in range(4):
-                    rec_quat[r, b, k] = quat[b, k]
-                wbx = Lb[b, 0] / inertia[b, 0]
-                wby = Lb[b, 1] / inertia[b, 1]
-                wbz = Lb[b, 2] / inertia[b, 2]
-                for k in range(3):
-                    rec_w[r, b, k] = Rb[k, 0] * wbx + Rb[k, 1] * wby + Rb[k, 2] * wbz
-                rec_fn[r, b] = out[O_FN]
-                rec_ft[r, b] = math.sqrt(out[O_FTX] ** 2 + out[O_FTY] ** 2 + out[O_FTZ] ** 2)
-                rec_def[r, b] = out[O_D]
-                rec_ke[r, b] = kinetic_energy(b, vel, Lb, mass, inertia)
-                rec_el[r, b] = out[O_EL]
-                rec_diss[r, b] = diss_total[b]
-                rec_pe[r, b] = -mass[b] * (gravity[0] * (pos[b, 0] - pe_ref[b, 0])
-                                           + gravity[1] * (pos[b, 1] - pe_ref[b, 1])
-                                           + gravity[2] * (pos[b, 2] - pe_ref[b, 2]))
-                if record_contacts:
-                    for s in range(sph_first[b], sph_first[b + 1]):
-                        for k in range(3):
-                            rec_sforce[r, s, k] = sph_force[s, k] if active[b] != 0 else 0.0
-                            rec_spoint[r, s, k] = sph_point[s, k]
-        if record:
-            rec_time[nrec] = t
-            nrec += 1
-        worst = OK
-        for b in range(B):
-            if bstat[b] != OK and (worst == OK or worst == REBUILD):
-                worst = bstat[b]
-        if worst != OK:
-            return worst, step + 1, nrec
-    return OK, n_steps, nrec
+                rec_time[nrec] = t
+                nrec += 1
+                countdown = stride
+            else:
+                countdown -= 1
+            worst = _worst(bstat)
+            if worst != OK:
+                return worst, step + 1, nrec
+        return OK, n_steps, nrec
+
+    return steps
 
 
-@pnjit
-def initial_forces(law, pos, vel, Lb, mass, inertia, reach, body_mat, force, torque, Rm, vpred, wpred,
-                   sph_first, sph_body, sph_off, sph_rad, sph_x, params, pl_point, pl_normal, pl_mat,
-                   pairs, pcount, jcount, jlist):
+steps_serial = _make_steps(False)
+steps_parallel = _make_steps(True)
+
+
+@njit
+def initial_forces(law, pos, vel, Lb, mass, inertia, inv_mass, inv_inertia, reach, body_mat, force,
+                   torque, Rm, vpred, wpred, sph_first, sph_body, sph_off, sph_rad, sph_x, params,
+                   pl_point, pl_normal, pl_mat, pairs, pcount, jcount, jlist):
     """Forces of the current state before the first step (springs untouched, no mesh history).
 
     Used only to start the leapfrog; with the bodies apart (the usual start) all are zero.
+    Serial: it runs once per scene.
     """
     B = pos.shape[0]
     P = pl_point.shape[0]
     NPR = pairs.shape[0]
-    for b in prange(B):
-        w0 = Lb[b, 0] / inertia[b, 0]
-        w1 = Lb[b, 1] / inertia[b, 1]
-        w2 = Lb[b, 2] / inertia[b, 2]
+    for b in range(B):
+        w0 = Lb[b, 0] * inv_inertia[b, 0]
+        w1 = Lb[b, 1] * inv_inertia[b, 1]
+        w2 = Lb[b, 2] * inv_inertia[b, 2]
         for k in range(3):
             vpred[b, k] = vel[b, k]
             wpred[b, k] = Rm[b, k, 0] * w0 + Rm[b, k, 1] * w1 + Rm[b, k, 2] * w2
@@ -712,18 +859,17 @@ def initial_forces(law, pos, vel, Lb, mass, inertia, reach, body_mat, force, tor
     pmj = np.zeros((NPR, 3))
     pq = np.zeros((NPR, N_Q))
     psh = np.zeros((NPR, 3))
-    for k in prange(NPR):
+    for k in range(NPR):
         pair_forces(k, law, 0.0, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
-                    mass, inertia, params, psh, pf, pmi, pmj, pq)
-    for b in prange(B):
+                    inv_mass, inv_inertia, params, psh, pf, pmi, pmj, pq)
+    for b in range(B):
         fx = fy = fz = tx = ty = tz = 0.0
-        out = np.zeros(N_OUT)
         mi = body_mat[b]
         for s in range(sph_first[b], sph_first[b + 1]):
             dx = sph_x[s, 0] - pos[b, 0]
             dy = sph_x[s, 1] - pos[b, 1]
             dz = sph_x[s, 2] - pos[b, 2]
-            fsx = fsy = fsz = msx = msy = msz = 0.0
+            fsx = fsy = fsz = 0.0
             for p in range(P):
                 nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
                 gap = ((sph_x[s, 0] - pl_point[p, 0]) * nx + (sph_x[s, 1] - pl_point[p, 1]) * ny
@@ -733,7 +879,8 @@ def initial_forces(law, pos, vel, Lb, mass, inertia, reach, body_mat, force, tor
                     continue
                 fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, ddc = _surface_contact(
                     law, b, s, d, nx, ny, nz, -gap * nx, -gap * ny, -gap * nz, dx, dy, dz, vpred,
-                    wpred, Rm[b], mass, inertia, sph_rad[s], params, mi, pl_mat[p], 0.0, 0.0, 0.0, 0.0)
+                    wpred, Rm, inv_mass, inv_inertia, sph_rad[s], params, mi, pl_mat[p], 0.0,
+                    0.0, 0.0, 0.0)
                 fsx += fn * nx
                 fsy += fn * ny
                 fsz += fn * nz
@@ -749,9 +896,9 @@ def initial_forces(law, pos, vel, Lb, mass, inertia, reach, body_mat, force, tor
             fx += fsx
             fy += fsy
             fz += fsz
-            tx += dy * fsz - dz * fsy + msx
-            ty += dz * fsx - dx * fsz + msy
-            tz += dx * fsy - dy * fsx + msz
+            tx += dy * fsz - dz * fsy
+            ty += dz * fsx - dx * fsz
+            tz += dx * fsy - dy * fsx
         force[b, 0] = fx
         force[b, 1] = fy
         force[b, 2] = fz
