@@ -25,15 +25,14 @@ Deterministic files.  With rerun-sdk 0.41 a fixed recording id and no
 log_time are *not* enough for byte-identical files: chunk ids and row ids
 are time-based random TUIDs, each store announcement carries a random row
 id, the blueprint store gets a random id, blueprint views get random UUIDs,
-and the footer manifest lists its columns in a per-process hash order.  With
-``footer=False`` (the default) this module gives every id a value derived
-from the content, writes no footer, and patches the two plain-text ids of
-the stream, so the same input gives the same bytes.  Such a file loads in
-the viewer and with ``rerun.chunk.RrdReader(path).stream()``; check it with
-``rerun rrd verify --check-footers=false``.  ``footer=True`` writes a
-standard footer (random access, ``RrdReader(path).store()``, plain
-``rerun rrd verify``) at the cost of byte identity; the data are the same
-(``rerun rrd compare`` agrees).
+and the footer lists each store's schema in a per-process hash order.  This
+module gives every id a value derived from the content, patches the two
+plain-text ids of the stream, and re-encodes the footer's schemas with their
+columns in a fixed order (then recomputes the footer checksum), so the same
+input gives the same bytes *and* a standard footer: plain
+``rerun rrd verify`` passes and ``rerun.chunk.RrdReader(path).store()``
+works.  ``footer=False`` writes the same stream without a footer (check it
+with ``rerun rrd verify --check-footers=false``).
 
 The DEM never imports Rerun; this module imports it inside functions only.
 """
@@ -485,35 +484,192 @@ def _blueprint_chunks(bp, application_id, ids):
         return [ids.canon(c) for _, _, c in keyed]
 
 
+_FOOTER_SEED = 7850921  # xxh32 seed of the rrd stream footer (re_log_encoding StreamFooter)
+_TRAILER = struct.Struct("<QQI8sI")  # footer start, footer length, xxh32, b"RRF2FOOT", version
+_XXH_P = (2654435761, 2246822519, 3266489917, 668265263, 374761393)
+
+
+def _xxh32(data: bytes, seed: int = 0) -> int:
+    """XXH32 of ``data`` (pure Python; the footer is a few tens of kB)."""
+    p1, p2, p3, p4, p5 = _XXH_P
+    m = 0xFFFFFFFF
+
+    def rnd(v, x):
+        v = (v + x * p2) & m
+        return (((v << 13) | (v >> 19)) & m) * p1 & m
+
+    def rotl(x, r):
+        return ((x << r) | (x >> (32 - r))) & m
+
+    n, i = len(data), 0
+    if n >= 16:
+        v = [(seed + p1 + p2) & m, (seed + p2) & m, seed & m, (seed - p1) & m]
+        for a, b, c, d in struct.iter_unpack("<IIII", data[:n - n % 16]):
+            v = [rnd(v[0], a), rnd(v[1], b), rnd(v[2], c), rnd(v[3], d)]
+        i = n - n % 16
+        h = (rotl(v[0], 1) + rotl(v[1], 7) + rotl(v[2], 12) + rotl(v[3], 18)) & m
+    else:
+        h = (seed + p5) & m
+    h = (h + n) & m
+    while i + 4 <= n:
+        h = rotl((h + int.from_bytes(data[i:i + 4], "little") * p3) & m, 17) * p4 & m
+        i += 4
+    while i < n:
+        h = rotl((h + data[i] * p5) & m, 11) * p1 & m
+        i += 1
+    h ^= h >> 15
+    h = h * p2 & m
+    h ^= h >> 13
+    h = h * p3 & m
+    return h ^ (h >> 16)
+
+
+def _pb_varint(b: bytes, o: int):
+    r = s = 0
+    while True:
+        x = b[o]
+        o += 1
+        r |= (x & 0x7F) << s
+        s += 7
+        if x < 0x80:
+            return r, o
+
+
+def _pb_fields(b: bytes) -> list:
+    """Top-level protobuf fields of ``b`` as [(number, wire type, value)]."""
+    o, out = 0, []
+    while o < len(b):
+        key, o = _pb_varint(b, o)
+        num, wt = key >> 3, key & 7
+        if wt == 0:
+            v, o = _pb_varint(b, o)
+        elif wt == 2:
+            ln, o = _pb_varint(b, o)
+            v = bytes(b[o:o + ln])
+            o += ln
+        elif wt in (1, 5):
+            ln = 8 if wt == 1 else 4
+            v = bytes(b[o:o + ln])
+            o += ln
+        else:
+            raise RuntimeError(f"unexpected protobuf wire type {wt} in the rrd footer")
+        out.append((num, wt, v))
+    return out
+
+
+def _pb_encode(fields) -> bytes:
+    def var(n):
+        out = bytearray()
+        while True:
+            out.append((n & 0x7F) | (0x80 if n > 0x7F else 0))
+            n >>= 7
+            if not n:
+                return bytes(out)
+
+    out = bytearray()
+    for num, wt, v in fields:
+        out += var(num << 3 | wt)
+        out += (var(len(v)) + v) if wt == 2 else var(v) if wt == 0 else v
+    return bytes(out)
+
+
+def _canonical_schema(ipc_bytes: bytes) -> bytes:
+    """An Arrow IPC schema message with its columns in a fixed order.
+
+    Control columns, then indexes, then data, each sorted by column name.
+    """
+    import pyarrow as pa
+    import pyarrow.ipc as ipc
+
+    schema = ipc.open_stream(pa.py_buffer(ipc_bytes)).schema
+    rank = {b"control": 0, b"index": 1, b"data": 2}
+    cols = sorted(schema, key=lambda f: (rank.get((f.metadata or {}).get(b"rerun:kind"), 3), f.name))
+    sink = pa.BufferOutputStream()
+    with ipc.new_stream(sink, pa.schema(cols, metadata=schema.metadata)):
+        pass
+    return sink.getvalue().to_pybytes()
+
+
+def _canonical_footer(payload: bytes) -> bytes:
+    """The footer (``RrdFooter`` protobuf) with every store's schema re-encoded canonically.
+
+    ``RrdFooter.manifests`` (field 1) holds one ``RrdManifest`` per store:
+    1 store id, 2 the store's schema (``{1: Arrow IPC schema}``), 3 its
+    SHA-256 (order independent: the SDK writes the same one in every
+    process), 4 the chunk table (already deterministic).  Only field 2
+    changes, and the manifests are sorted by store id (they come in hash
+    order); everything else is copied.
+    """
+    unsupported = ("unexpected rrd footer layout; this rerun-sdk version is not supported "
+                   "for deterministic files with a footer (use footer=False)")
+    top = _pb_fields(payload)
+    if _pb_encode(top) != payload:
+        raise RuntimeError(unsupported)
+    out, manifests = [], []
+    for num, wt, v in top:
+        if num == 1 and wt == 2:
+            manifest = []
+            for mnum, mwt, mv in _pb_fields(v):
+                if mnum == 2 and mwt == 2:
+                    inner = _pb_fields(mv)
+                    if len(inner) != 1 or inner[0][:2] != (1, 2):
+                        raise RuntimeError(unsupported)
+                    mv = _pb_encode([(1, 2, _canonical_schema(inner[0][2]))])
+                manifest.append((mnum, mwt, mv))
+            if not manifest or manifest[0][0] != 1:
+                raise RuntimeError(unsupported)
+            manifests.append((manifest[0][2], _pb_encode(manifest)))
+            v = None  # placeholder: the stores come in hash order too
+        out.append((num, wt, v))
+    manifests = iter(sorted(manifests))  # by encoded store id (kind, id, application)
+    return _pb_encode([(n, w, next(manifests)[1] if v is None else v) for n, w, v in out])
+
+
 def _patch_stream(path: Path, digest: bytes, blueprint_store: str | None):
-    """Replace the random ids left in the stream's plain-text protobuf headers."""
+    """Replace the random ids left in the stream; make the footer canonical.
+
+    Patches the plain-text protobuf headers (``SetStoreInfo`` row ids, the
+    blueprint store id) and, when there is a footer, rewrites its schemas in
+    a fixed column order and recomputes its checksum.
+    """
+    unsupported = "this rerun-sdk version is not supported for deterministic files"
     data = bytearray(path.read_bytes())
     if data[:4] != b"RRF2":
         raise RuntimeError(f"{path}: unexpected rrd header {bytes(data[:4])!r}")
-    o, k = 12, 0
+    o, k, footer_at = 12, 0, None
     while o + 16 <= len(data):
         kind, ln = struct.unpack_from("<QQ", data, o)
         body = o + 16
         if kind == 1:  # SetStoreInfo: field 1 = row_id {fixed64 time; fixed64 inc}
             if data[body:body + 3] != b"\x0a\x12\x09" or data[body + 11] != 0x11:
-                raise RuntimeError("unexpected SetStoreInfo layout; this rerun-sdk version is "
-                                   "not supported for deterministic files (use footer=True)")
+                raise RuntimeError(f"unexpected SetStoreInfo layout; {unsupported}")
             t = _TUID_BASE_NS + int.from_bytes(digest[10:14], "big")
             data[body + 3:body + 11] = struct.pack("<Q", t)
             data[body + 12:body + 20] = struct.pack("<Q", k)
             k += 1
-        elif kind == 0:
-            raise RuntimeError("a footer was written; deterministic files must have none")
+        elif kind == 0:  # End: the footer payload, then the stream trailer
+            footer_at = o
+            o = body + ln
+            break
         elif kind not in (2, 3):
             raise RuntimeError(f"unknown rrd message kind {kind}")
         o = body + ln
-    if o != len(data):
+    if footer_at is not None:
+        start, ln, crc, magic, version = _TRAILER.unpack_from(data, o)
+        if (o + _TRAILER.size != len(data) or magic != b"RRF2FOOT" or start != footer_at + 16
+                or start + ln != o or _xxh32(bytes(data[start:o]), _FOOTER_SEED) != crc):
+            raise RuntimeError(f"unexpected rrd footer trailer; {unsupported} (use footer=False)")
+    elif o != len(data):
         raise RuntimeError(f"{path}: truncated rrd stream")
     if blueprint_store:
         new = ("rec_" + hashlib.sha256(digest + b"blueprint").hexdigest()[:len(blueprint_store) - 4])
         old = blueprint_store.encode()
         assert len(new) == len(old)
         data = bytearray(bytes(data).replace(old, new.encode()))
+    if footer_at is not None:
+        footer = _canonical_footer(bytes(data[footer_at + 16:o]))
+        data = data[:footer_at] + struct.pack("<QQ", 0, len(footer)) + footer + _TRAILER.pack(
+            footer_at + 16, len(footer), _xxh32(footer, _FOOTER_SEED), b"RRF2FOOT", version)
     path.write_bytes(bytes(data))
 
 
@@ -546,7 +702,7 @@ def _prepare(result, record_every, recording_id, force_scale):
 
 
 def save_rrd(result, path, *, record_every=None, overwrite=False, recording_id=None,
-             application_id=APPLICATION_ID, force_scale=None, footer=False,
+             application_id=APPLICATION_ID, force_scale=None, footer=True,
              stream_to=None, spawn=False):
     """Write a run as a Rerun recording (``.rrd``) with a default layout.
 
@@ -572,8 +728,9 @@ def save_rrd(result, path, *, record_every=None, overwrite=False, recording_id=N
         Arrow length per newton; default draws the largest force as two
         body radii.
     footer : bool
-        ``False`` (default): byte-reproducible file without a footer.
-        ``True``: standard footer (see the module docstring).
+        ``True`` (default): standard footer (random access, plain
+        ``rerun rrd verify``).  ``False``: no footer.  Both are
+        byte-reproducible (see the module docstring).
     stream_to : str, optional
         Also send the recording live to a running viewer at this gRPC URL,
         e.g. ``"rerun+http://127.0.0.1:9876/proxy"``.
@@ -603,24 +760,21 @@ def save_rrd(result, path, *, record_every=None, overwrite=False, recording_id=N
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         rec = rr.RecordingStream(application_id, recording_id=rid, send_properties=False)
-        if footer:
-            rec.save(str(tmp), default_blueprint=bp)
-        else:
-            bp_stream = rr.RecordingStream._from_native(bindings.new_blueprint(
-                application_id=application_id, make_default=False, make_thread_default=False,
-                default_enabled=True))
-            bp_mem = bp_stream.memory_recording()
-            bp_stream.send_chunks(_blueprint_chunks(bp, application_id, ids))
-            bp_stream.flush()
+        bp_stream = rr.RecordingStream._from_native(bindings.new_blueprint(
+            application_id=application_id, make_default=False, make_thread_default=False,
+            default_enabled=True))
+        bp_mem = bp_stream.memory_recording()
+        bp_stream.send_chunks(_blueprint_chunks(bp, application_id, ids))
+        bp_stream.flush()
+        if not footer:
             _quiet_footer_warning()
-            bindings.save(path=str(tmp), default_blueprint=bp_mem.storage,
-                          recording=rec.to_native(), write_footer=False)
+        bindings.save(path=str(tmp), default_blueprint=bp_mem.storage,
+                      recording=rec.to_native(), write_footer=bool(footer))
         rec.send_chunks(chunks)
         rec.flush()
         rec.disconnect()
         del rec
-        if not footer:
-            _patch_stream(tmp, digest, _random_blueprint_store(tmp))
+        _patch_stream(tmp, digest, _random_blueprint_store(tmp))
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -204,28 +205,68 @@ import sys
 sys.path.insert(0, {tests!r})
 from fakes import make_drop_result
 from msm import replay
-replay.save_rrd(make_drop_result(), {out!r})
+replay.save_rrd(make_drop_result(), {out!r}{kw})
 """
 
 
 def test_byte_identical_across_processes(rrd, tmp_path):
-    out = tmp_path / "again.rrd"
-    code = SAVE_IN_CHILD.format(tests=str(Path(__file__).parent), out=str(out))
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
-    assert out.read_bytes() == rrd.read_bytes()
+    # the default file (with a footer) and the footer-less one, each written in a fresh process
+    for kw, ref in (("", rrd), (", footer=False", None)):
+        out = tmp_path / f"again{len(kw)}.rrd"
+        code = SAVE_IN_CHILD.format(tests=str(Path(__file__).parent), out=str(out), kw=kw)
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
+        if ref is None:
+            ref = replay.save_rrd(make_drop_result(), tmp_path / "here.rrd", footer=False)
+        assert out.read_bytes() == ref.read_bytes(), kw
     assert not list(tmp_path.glob(".*tmp"))  # no temporary left behind
 
 
+def _footer_of(path):
+    """The footer payload, from the trailer (start, length) at the end of the file."""
+    data = path.read_bytes()
+    assert data[-12:-4] == b"RRF2FOOT"
+    start, length = struct.unpack_from("<QQ", data, len(data) - 32)
+    return data[start:start + length]
+
+
 def test_rrd_verify_and_footer_mode(rrd, result, tmp_path):
-    r = rerun_cli("rrd", "verify", "--check-footers=false", str(rrd))
+    from rerun.chunk import RrdReader
+
+    r = rerun_cli("rrd", "verify", str(rrd))  # plain verify: the footer must be there
     assert r.returncode == 0, r.stdout + r.stderr
-    with_footer = replay.save_rrd(result, tmp_path / "footer.rrd", footer=True)
-    r = rerun_cli("rrd", "verify", str(with_footer))
+    assert "ERROR" not in r.stderr and "WARN" not in r.stderr, r.stderr  # verify logs, exit 0
+    # the footer is usable: random access through it, with no "legacy format" warning, and its
+    # schema lists exactly the columns of the chunks
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        store = RrdReader(str(rrd)).store()
+        via_footer = store.stream().to_chunks()
+    assert {c.id.lower() for c in via_footer if not c.is_empty} == {c.id.lower() for c in _chunks(rrd)}
+    names = set(store.schema().column_names())
+    cols = {(f"{c.entity_path}:{n}" if ":" in n else n).replace("/__properties:", "property:")
+            for c in via_footer for n in c.to_record_batch().schema.names if n != "rerun.controls.RowId"}
+    assert cols == names and len(cols) > 40
+    # the SDK's checksum over the footer (xxh32, seed 7850921) holds after the rewrite
+    data = rrd.read_bytes()
+    assert struct.unpack_from("<I", data, len(data) - 16)[0] == replay._xxh32(_footer_of(rrd), 7850921)
+
+    bare = replay.save_rrd(result, tmp_path / "bare.rrd", footer=False)
+    assert rerun_cli("rrd", "verify", str(bare)).returncode != 0  # no footer: plain verify fails
+    r = rerun_cli("rrd", "verify", "--check-footers=false", str(bare))
     assert r.returncode == 0, r.stdout + r.stderr
+    assert bare.stat().st_size < rrd.stat().st_size
     # same data in both modes; and `compare` does tell different runs apart
-    assert rerun_cli("rrd", "compare", str(rrd), str(with_footer)).returncode == 0
+    assert rerun_cli("rrd", "compare", str(rrd), str(bare)).returncode == 0
     other = replay.save_rrd(make_drop_result(restitution=0.5), tmp_path / "other.rrd")
     assert rerun_cli("rrd", "compare", str(rrd), str(other)).returncode != 0
+
+
+def test_xxh32_reference_values():
+    # published XXH32 test vectors
+    assert replay._xxh32(b"") == 0x02CC5D05
+    assert replay._xxh32(b"a") == 0x550D7456
+    assert replay._xxh32(b"abc") == 0x32D153FF
+    assert replay._xxh32(b"Nobody inspects the spammish repetition") == 0xE2293B2F
 
 
 def test_bad_input(result, rrd, tmp_path):
