@@ -562,14 +562,253 @@ def _worst(bstat):
     return worst
 
 
+@njit
+def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_steps, record,
+                nrec, bodies, spheres, params, planes, has_mesh, meshd, pairsd, books, recs,
+                record_contacts):
+    """Pass 1 (``phase`` 0) and pass 3 of bodies ``b0:b1``: the bodies without pairs in
+    phase 0, those with pairs in phase 1.  One call per chunk of bodies (the tuples are
+    unpacked once per call, never per body)."""
+    (pos, quat, vel, Lb, mass, inertia, inv_mass, inv_inertia, reach, box_c, box_h, body_mat,
+     force, torque, Rm, vpred, wpred, active, was_active, pos_build, quat_build, near_list,
+     pair_body) = bodies
+    sph_first, sph_off, sph_rad, sph_x, sph_force, sph_point = spheres
+    pl_point, pl_normal, pl_mat, shear_pl = planes
+    mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, mscr = meshd
+    pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj = pairsd
+    bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref = books
+    (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss,
+     rec_sforce, rec_spoint) = recs
+    P = pl_point.shape[0]
+    for b in range(b0, b1):
+        if phase == 0:  # ---- pass 1
+            _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+            pos[b, 0] += dt * vel[b, 0]
+            pos[b, 1] += dt * vel[b, 1]
+            pos[b, 2] += dt * vel[b, 2]
+            _free_rotation_b(b, quat, Lb, inertia, dt)
+            _matrix_b(b, quat, Rm)
+            act = near_list[b] != 0
+            if not act:
+                bx = pos[b, 0] + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
+                by = pos[b, 1] + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
+                bz = pos[b, 2] + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
+                for p in range(pl_point.shape[0]):
+                    nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+                    gap = (bx - pl_point[p, 0]) * nx + (by - pl_point[p, 1]) * ny + (bz - pl_point[p, 2]) * nz
+                    ext = (abs(Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz) * box_h[b, 0]
+                           + abs(Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz) * box_h[b, 1]
+                           + abs(Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz) * box_h[b, 2])
+                    if gap - ext < BOX_MARGIN:
+                        act = True
+                        break
+            active[b] = 1 if act else 0
+            if act:
+                hm = 0.5 * dt / mass[b]
+                for k in range(3):
+                    vpred[b, k] = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
+                l0 = Lb[b, 0] + 0.5 * dt * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
+                l1 = Lb[b, 1] + 0.5 * dt * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
+                l2 = Lb[b, 2] + 0.5 * dt * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
+                w0 = l0 * inv_inertia[b, 0]
+                w1 = l1 * inv_inertia[b, 1]
+                w2 = l2 * inv_inertia[b, 2]
+                for k in range(3):
+                    wpred[b, k] = Rm[b, k, 0] * w0 + Rm[b, k, 1] * w1 + Rm[b, k, 2] * w2
+                px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+                for s in range(sph_first[b], sph_first[b + 1]):
+                    ox, oy, oz = sph_off[s, 0], sph_off[s, 1], sph_off[s, 2]
+                    sph_x[s, 0] = px + (Rm[b, 0, 0] * ox + Rm[b, 0, 1] * oy + Rm[b, 0, 2] * oz)
+                    sph_x[s, 1] = py + (Rm[b, 1, 0] * ox + Rm[b, 1, 1] * oy + Rm[b, 1, 2] * oz)
+                    sph_x[s, 2] = pz + (Rm[b, 2, 0] * ox + Rm[b, 2, 1] * oy + Rm[b, 2, 2] * oz)
+        if (pair_body[b] != 0) != (phase == 1):
+            continue
+        # ---- pass 3
+        for c in range(N_OUT):
+            bout[b, c] = 0.0
+        bstat[b] = OK
+        fx = fy = fz = 0.0
+        tx = ty = tz = 0.0
+        if active[b] != 0:
+            mi = body_mat[b]
+            for s in range(sph_first[b], sph_first[b + 1]):
+                cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
+                dx = cx - pos[b, 0]
+                dy = cy - pos[b, 1]
+                dz = cz - pos[b, 2]
+                rad = sph_rad[s]
+                fsx = fsy = fsz = 0.0
+                msx = msy = msz = 0.0
+                touched = False
+                for p in range(P):
+                    nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+                    gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
+                    d = rad - gap
+                    if d <= 0.0:
+                        shear_pl[s, p, 0] = 0.0
+                        shear_pl[s, p, 1] = 0.0
+                        shear_pl[s, p, 2] = 0.0
+                        continue
+                    rx, ry, rz = -gap * nx, -gap * ny, -gap * nz
+                    mj = pl_mat[p]
+                    fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, ddc = _surface_contact(
+                        law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vpred, wpred, Rm, inv_mass,
+                        inv_inertia, rad, params, mi, mj, shear_pl[s, p, 0], shear_pl[s, p, 1],
+                        shear_pl[s, p, 2], dt)
+                    shear_pl[s, p, 0] = sx
+                    shear_pl[s, p, 1] = sy
+                    shear_pl[s, p, 2] = sz
+                    share = params[mi, mj, P_SHARE]
+                    _accumulate(bout, b, fn, ftx, fty, ftz, d, rad, share * el, share * diss, ddc)
+                    fsx += fn * nx + ftx
+                    fsy += fn * ny + fty
+                    fsz += fn * nz + ftz
+                    msx += ry * ftz - rz * fty
+                    msy += rz * ftx - rx * ftz
+                    msz += rx * fty - ry * ftx
+                    sph_point[s, 0] = cx + rx
+                    sph_point[s, 1] = cy + ry
+                    sph_point[s, 2] = cz + rz
+                    touched = True
+                if has_mesh and cand_counts[s + 1] > cand_counts[s]:
+                    tid = get_thread_id()
+                    st, rfx, rfy, rfz, rmx, rmy, rmz, rpx, rpy, rpz = _mesh_sphere(
+                        law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vpred, wpred, Rm, inv_mass,
+                        inv_inertia, params, mi, mesh, feat_mat, cand_counts, cand_tris, msh_key,
+                        msh_shear, dt, bout, mscr[0][tid], mscr[1][tid], mscr[2][tid], mscr[3][tid],
+                        mscr[4][tid], mscr[5][tid], mscr[6][tid])
+                    if st != OK:
+                        bstat[b] = st
+                    if rfx != 0.0 or rfy != 0.0 or rfz != 0.0:
+                        fsx += rfx
+                        fsy += rfy
+                        fsz += rfz
+                        msx += rmx
+                        msy += rmy
+                        msz += rmz
+                        sph_point[s, 0] = rpx
+                        sph_point[s, 1] = rpy
+                        sph_point[s, 2] = rpz
+                        touched = True
+                elif has_mesh:
+                    for q in range(msh_key.shape[1]):
+                        msh_key[s, q, 0] = -1
+                # pair slots: as i (list order), then as j (list order)
+                for k in range(pcount[s], pcount[s + 1]):
+                    if pair_q[k, Q_D] > 0.0:
+                        fsx += pair_f[k, 0]
+                        fsy += pair_f[k, 1]
+                        fsz += pair_f[k, 2]
+                        msx += pair_mi[k, 0]
+                        msy += pair_mi[k, 1]
+                        msz += pair_mi[k, 2]
+                        _accumulate(bout, b, pair_q[k, Q_FN], pair_q[k, Q_FTX], pair_q[k, Q_FTY],
+                                    pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELI],
+                                    pair_q[k, Q_DSI], pair_q[k, Q_DD])
+                        li = rad - 0.5 * pair_q[k, Q_D]
+                        j = pairs[k, 1]
+                        e = 1.0 / math.sqrt((sph_x[j, 0] - cx) ** 2 + (sph_x[j, 1] - cy) ** 2
+                                            + (sph_x[j, 2] - cz) ** 2)
+                        sph_point[s, 0] = cx + li * e * (sph_x[j, 0] - cx)
+                        sph_point[s, 1] = cy + li * e * (sph_x[j, 1] - cy)
+                        sph_point[s, 2] = cz + li * e * (sph_x[j, 2] - cz)
+                        touched = True
+                for q in range(jcount[s], jcount[s + 1]):
+                    k = jlist[q]
+                    if pair_q[k, Q_D] > 0.0:
+                        fsx -= pair_f[k, 0]
+                        fsy -= pair_f[k, 1]
+                        fsz -= pair_f[k, 2]
+                        msx += pair_mj[k, 0]
+                        msy += pair_mj[k, 1]
+                        msz += pair_mj[k, 2]
+                        _accumulate(bout, b, pair_q[k, Q_FN], -pair_q[k, Q_FTX], -pair_q[k, Q_FTY],
+                                    -pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELJ],
+                                    pair_q[k, Q_DSJ], pair_q[k, Q_DD])
+                        i = pairs[k, 0]
+                        lj = rad - 0.5 * pair_q[k, Q_D]
+                        e = 1.0 / math.sqrt((sph_x[i, 0] - cx) ** 2 + (sph_x[i, 1] - cy) ** 2
+                                            + (sph_x[i, 2] - cz) ** 2)
+                        sph_point[s, 0] = cx + lj * e * (sph_x[i, 0] - cx)
+                        sph_point[s, 1] = cy + lj * e * (sph_x[i, 1] - cy)
+                        sph_point[s, 2] = cz + lj * e * (sph_x[i, 2] - cz)
+                        touched = True
+                if not touched:
+                    fsx = fsy = fsz = 0.0
+                sph_force[s, 0] = fsx
+                sph_force[s, 1] = fsy
+                sph_force[s, 2] = fsz
+                fx += fsx
+                fy += fsy
+                fz += fsz
+                tx += dy * fsz - dz * fsy + msx
+                ty += dz * fsx - dx * fsz + msy
+                tz += dx * fsy - dy * fsx + msz
+            was_active[b] = 1
+        elif was_active[b] != 0:  # just left everything: clear the sphere slots once
+            for s in range(sph_first[b], sph_first[b + 1]):
+                for p in range(P):
+                    shear_pl[s, p, 0] = 0.0
+                    shear_pl[s, p, 1] = 0.0
+                    shear_pl[s, p, 2] = 0.0
+                for q in range(msh_key.shape[1]):
+                    msh_key[s, q, 0] = -1
+                sph_force[s, 0] = 0.0
+                sph_force[s, 1] = 0.0
+                sph_force[s, 2] = 0.0
+            was_active[b] = 0
+        force[b, 0] = fx
+        force[b, 1] = fy
+        force[b, 2] = fz
+        torque[b, 0] = tx
+        torque[b, 1] = ty
+        torque[b, 2] = tz
+        _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+        diss_total[b] += bout[b, O_DISS]
+        # ---- checks
+        if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
+                and math.isfinite(vel[b, 0]) and math.isfinite(vel[b, 1]) and math.isfinite(vel[b, 2])):
+            bstat[b] = BLOWUP_NAN
+        elif bout[b, O_FRAC] > max_overlap_frac:
+            bstat[b] = BLOWUP_OVERLAP
+        # ---- impacts: a contact episode of the body with anything
+        if bout[b, O_TOUCH] > 0.0 or imp_state[b, 0] == 1.0:
+            _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, diss_total, bstat,
+                           sph_first, sph_force, sph_point, pos, Rm)
+        imp_state[b, 7] = bout[b, O_FN]
+        imp_state[b, 6] = bout[b, O_D]
+        imp_state[b, 3] = bout[b, O_DDEEP]
+        # ---- will the next drift keep every sphere within skin / 2 of the list?
+        if skin > 0.0 and bstat[b] == OK:
+            if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
+                            torque, gravity, Rm, pos_build, quat_build):
+                bstat[b] = REBUILD
+        if record:
+            _record(b, nrec, bout, pos, quat, vel, Lb, mass, inertia, inv_inertia, gravity, Rm, active,
+                    diss_total, pe_ref, sph_first, sph_force, sph_point, rec_pos, rec_quat, rec_vel,
+                    rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss, rec_sforce,
+                    rec_spoint, record_contacts)
+
+
+@njit
+def _pair_range(k0, k1, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
+                inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q):
+    """Pass 2 for pairs ``k0:k1``."""
+    for k in range(k0, k1):
+        pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
+                    inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q)
+
+
 def _make_steps(parallel):
-    """The step kernel, plain loops (``parallel=False``: no parallel region per pass and
-    step, for one thread) or ``prange`` over bodies and pairs (each iteration writes only
-    its own rows, so the results are the same for any thread count)."""
+    """The step kernel: one call per pass and step (``parallel=False``, for one thread: no
+    parallel region), or ``prange`` over chunks of bodies and pairs (each writes only its
+    own rows, so the results are the same for any thread count and chunking).  Both call
+    the same :func:`_body_range` / :func:`_pair_range`, compiled once."""
     loop = prange if parallel else range
 
     @njit(parallel=parallel)
     def steps(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap_frac, gap_steps,
+              n_chunks,
               pos, quat, vel, Lb, mass, inertia, inv_mass, inv_inertia, reach, box_c, box_h,
               body_mat, force, torque, Rm, vpred, wpred, active, was_active, pos_build,
               quat_build, near_list, pair_body,
@@ -582,6 +821,7 @@ def _make_steps(parallel):
               rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint,record_contacts):
         """Advance the scene ``n_steps`` steps of ``dt`` (s) (see the module docstring).
 
+        ``n_chunks``: chunks of bodies / pairs per parallel pass (unused serially).
         ``step0``: global steps done before this call; a frame is recorded after
         every global step that is a multiple of ``stride``.  ``force``/``torque``
         (B, 3) hold the forces of the current state on entry and on exit.
@@ -595,7 +835,12 @@ def _make_steps(parallel):
         """
         B = pos.shape[0]
         NPR = pairs.shape[0]
-        P = pl_point.shape[0]
+        (m_v, m_f, m_fn, m_fe, m_en, m_vn, m_tol, m_glo, m_gp, m_gn, m_cs, m_ct, m_tlo,
+         m_thi) = mesh
+        mscr0, mscr1, mscr2, mscr3, mscr4, mscr5, mscr6 = mscr
+        nch = n_chunks if parallel else 1
+        nb = min(B, nch)
+        npc = min(NPR, nch)
         nrec = 0
         countdown = stride - step0 % stride  # steps until the next recorded frame
         for step in range(n_steps):
@@ -605,218 +850,27 @@ def _make_steps(parallel):
             # phase 1 (only with pairs): pass 2, then pass 3 of the bodies with pairs
             for phase in range(2 if NPR > 0 else 1):
                 if phase == 1:
-                    for k in loop(NPR):
-                        pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred,
-                                    wpred, Rm, inv_mass, inv_inertia, params, pair_shear, pair_f,
-                                    pair_mi, pair_mj, pair_q)
-                for b in loop(B):
-                    if phase == 0:  # ---- pass 1
-                        _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
-                        pos[b, 0] += dt * vel[b, 0]
-                        pos[b, 1] += dt * vel[b, 1]
-                        pos[b, 2] += dt * vel[b, 2]
-                        _free_rotation_b(b, quat, Lb, inertia, dt)
-                        _matrix_b(b, quat, Rm)
-                        act = near_list[b] != 0
-                        if not act:
-                            bx = pos[b, 0] + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
-                            by = pos[b, 1] + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
-                            bz = pos[b, 2] + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
-                            for p in range(pl_point.shape[0]):
-                                nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
-                                gap = (bx - pl_point[p, 0]) * nx + (by - pl_point[p, 1]) * ny + (bz - pl_point[p, 2]) * nz
-                                ext = (abs(Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz) * box_h[b, 0]
-                                       + abs(Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz) * box_h[b, 1]
-                                       + abs(Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz) * box_h[b, 2])
-                                if gap - ext < BOX_MARGIN:
-                                    act = True
-                                    break
-                        active[b] = 1 if act else 0
-                        if act:
-                            hm = 0.5 * dt / mass[b]
-                            for k in range(3):
-                                vpred[b, k] = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
-                            l0 = Lb[b, 0] + 0.5 * dt * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
-                            l1 = Lb[b, 1] + 0.5 * dt * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
-                            l2 = Lb[b, 2] + 0.5 * dt * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
-                            w0 = l0 * inv_inertia[b, 0]
-                            w1 = l1 * inv_inertia[b, 1]
-                            w2 = l2 * inv_inertia[b, 2]
-                            for k in range(3):
-                                wpred[b, k] = Rm[b, k, 0] * w0 + Rm[b, k, 1] * w1 + Rm[b, k, 2] * w2
-                            px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
-                            for s in range(sph_first[b], sph_first[b + 1]):
-                                ox, oy, oz = sph_off[s, 0], sph_off[s, 1], sph_off[s, 2]
-                                sph_x[s, 0] = px + (Rm[b, 0, 0] * ox + Rm[b, 0, 1] * oy + Rm[b, 0, 2] * oz)
-                                sph_x[s, 1] = py + (Rm[b, 1, 0] * ox + Rm[b, 1, 1] * oy + Rm[b, 1, 2] * oz)
-                                sph_x[s, 2] = pz + (Rm[b, 2, 0] * ox + Rm[b, 2, 1] * oy + Rm[b, 2, 2] * oz)
-                    if (pair_body[b] != 0) != (phase == 1):
-                        continue
-                    # ---- pass 3
-                    for c in range(N_OUT):
-                        bout[b, c] = 0.0
-                    bstat[b] = OK
-                    fx = fy = fz = 0.0
-                    tx = ty = tz = 0.0
-                    if active[b] != 0:
-                        mi = body_mat[b]
-                        for s in range(sph_first[b], sph_first[b + 1]):
-                            cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
-                            dx = cx - pos[b, 0]
-                            dy = cy - pos[b, 1]
-                            dz = cz - pos[b, 2]
-                            rad = sph_rad[s]
-                            fsx = fsy = fsz = 0.0
-                            msx = msy = msz = 0.0
-                            touched = False
-                            for p in range(P):
-                                nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
-                                gap = (cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny + (cz - pl_point[p, 2]) * nz
-                                d = rad - gap
-                                if d <= 0.0:
-                                    shear_pl[s, p, 0] = 0.0
-                                    shear_pl[s, p, 1] = 0.0
-                                    shear_pl[s, p, 2] = 0.0
-                                    continue
-                                rx, ry, rz = -gap * nx, -gap * ny, -gap * nz
-                                mj = pl_mat[p]
-                                fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, ddc = _surface_contact(
-                                    law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vpred, wpred, Rm, inv_mass,
-                                    inv_inertia, rad, params, mi, mj, shear_pl[s, p, 0], shear_pl[s, p, 1],
-                                    shear_pl[s, p, 2], dt)
-                                shear_pl[s, p, 0] = sx
-                                shear_pl[s, p, 1] = sy
-                                shear_pl[s, p, 2] = sz
-                                share = params[mi, mj, P_SHARE]
-                                _accumulate(bout, b, fn, ftx, fty, ftz, d, rad, share * el, share * diss, ddc)
-                                fsx += fn * nx + ftx
-                                fsy += fn * ny + fty
-                                fsz += fn * nz + ftz
-                                msx += ry * ftz - rz * fty
-                                msy += rz * ftx - rx * ftz
-                                msz += rx * fty - ry * ftx
-                                sph_point[s, 0] = cx + rx
-                                sph_point[s, 1] = cy + ry
-                                sph_point[s, 2] = cz + rz
-                                touched = True
-                            if has_mesh and cand_counts[s + 1] > cand_counts[s]:
-                                tid = get_thread_id()
-                                st, rfx, rfy, rfz, rmx, rmy, rmz, rpx, rpy, rpz = _mesh_sphere(
-                                    law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vpred, wpred, Rm, inv_mass,
-                                    inv_inertia, params, mi, mesh, feat_mat, cand_counts, cand_tris, msh_key,
-                                    msh_shear, dt, bout, mscr[0][tid], mscr[1][tid], mscr[2][tid], mscr[3][tid],
-                                    mscr[4][tid], mscr[5][tid], mscr[6][tid])
-                                if st != OK:
-                                    bstat[b] = st
-                                if rfx != 0.0 or rfy != 0.0 or rfz != 0.0:
-                                    fsx += rfx
-                                    fsy += rfy
-                                    fsz += rfz
-                                    msx += rmx
-                                    msy += rmy
-                                    msz += rmz
-                                    sph_point[s, 0] = rpx
-                                    sph_point[s, 1] = rpy
-                                    sph_point[s, 2] = rpz
-                                    touched = True
-                            elif has_mesh:
-                                for q in range(msh_key.shape[1]):
-                                    msh_key[s, q, 0] = -1
-                            # pair slots: as i (list order), then as j (list order)
-                            for k in range(pcount[s], pcount[s + 1]):
-                                if pair_q[k, Q_D] > 0.0:
-                                    fsx += pair_f[k, 0]
-                                    fsy += pair_f[k, 1]
-                                    fsz += pair_f[k, 2]
-                                    msx += pair_mi[k, 0]
-                                    msy += pair_mi[k, 1]
-                                    msz += pair_mi[k, 2]
-                                    _accumulate(bout, b, pair_q[k, Q_FN], pair_q[k, Q_FTX], pair_q[k, Q_FTY],
-                                                pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELI],
-                                                pair_q[k, Q_DSI], pair_q[k, Q_DD])
-                                    li = rad - 0.5 * pair_q[k, Q_D]
-                                    j = pairs[k, 1]
-                                    e = 1.0 / math.sqrt((sph_x[j, 0] - cx) ** 2 + (sph_x[j, 1] - cy) ** 2
-                                                        + (sph_x[j, 2] - cz) ** 2)
-                                    sph_point[s, 0] = cx + li * e * (sph_x[j, 0] - cx)
-                                    sph_point[s, 1] = cy + li * e * (sph_x[j, 1] - cy)
-                                    sph_point[s, 2] = cz + li * e * (sph_x[j, 2] - cz)
-                                    touched = True
-                            for q in range(jcount[s], jcount[s + 1]):
-                                k = jlist[q]
-                                if pair_q[k, Q_D] > 0.0:
-                                    fsx -= pair_f[k, 0]
-                                    fsy -= pair_f[k, 1]
-                                    fsz -= pair_f[k, 2]
-                                    msx += pair_mj[k, 0]
-                                    msy += pair_mj[k, 1]
-                                    msz += pair_mj[k, 2]
-                                    _accumulate(bout, b, pair_q[k, Q_FN], -pair_q[k, Q_FTX], -pair_q[k, Q_FTY],
-                                                -pair_q[k, Q_FTZ], pair_q[k, Q_D], rad, pair_q[k, Q_ELJ],
-                                                pair_q[k, Q_DSJ], pair_q[k, Q_DD])
-                                    i = pairs[k, 0]
-                                    lj = rad - 0.5 * pair_q[k, Q_D]
-                                    e = 1.0 / math.sqrt((sph_x[i, 0] - cx) ** 2 + (sph_x[i, 1] - cy) ** 2
-                                                        + (sph_x[i, 2] - cz) ** 2)
-                                    sph_point[s, 0] = cx + lj * e * (sph_x[i, 0] - cx)
-                                    sph_point[s, 1] = cy + lj * e * (sph_x[i, 1] - cy)
-                                    sph_point[s, 2] = cz + lj * e * (sph_x[i, 2] - cz)
-                                    touched = True
-                            if not touched:
-                                fsx = fsy = fsz = 0.0
-                            sph_force[s, 0] = fsx
-                            sph_force[s, 1] = fsy
-                            sph_force[s, 2] = fsz
-                            fx += fsx
-                            fy += fsy
-                            fz += fsz
-                            tx += dy * fsz - dz * fsy + msx
-                            ty += dz * fsx - dx * fsz + msy
-                            tz += dx * fsy - dy * fsx + msz
-                        was_active[b] = 1
-                    elif was_active[b] != 0:  # just left everything: clear the sphere slots once
-                        for s in range(sph_first[b], sph_first[b + 1]):
-                            for p in range(P):
-                                shear_pl[s, p, 0] = 0.0
-                                shear_pl[s, p, 1] = 0.0
-                                shear_pl[s, p, 2] = 0.0
-                            for q in range(msh_key.shape[1]):
-                                msh_key[s, q, 0] = -1
-                            sph_force[s, 0] = 0.0
-                            sph_force[s, 1] = 0.0
-                            sph_force[s, 2] = 0.0
-                        was_active[b] = 0
-                    force[b, 0] = fx
-                    force[b, 1] = fy
-                    force[b, 2] = fz
-                    torque[b, 0] = tx
-                    torque[b, 1] = ty
-                    torque[b, 2] = tz
-                    _kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
-                    diss_total[b] += bout[b, O_DISS]
-                    # ---- checks
-                    if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
-                            and math.isfinite(vel[b, 0]) and math.isfinite(vel[b, 1]) and math.isfinite(vel[b, 2])):
-                        bstat[b] = BLOWUP_NAN
-                    elif bout[b, O_FRAC] > max_overlap_frac:
-                        bstat[b] = BLOWUP_OVERLAP
-                    # ---- impacts: a contact episode of the body with anything
-                    if bout[b, O_TOUCH] > 0.0 or imp_state[b, 0] == 1.0:
-                        _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, diss_total, bstat,
-                                       sph_first, sph_force, sph_point, pos, Rm)
-                    imp_state[b, 7] = bout[b, O_FN]
-                    imp_state[b, 6] = bout[b, O_D]
-                    imp_state[b, 3] = bout[b, O_DDEEP]
-                    # ---- will the next drift keep every sphere within skin / 2 of the list?
-                    if skin > 0.0 and bstat[b] == OK:
-                        if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
-                                        torque, gravity, Rm, pos_build, quat_build):
-                            bstat[b] = REBUILD
-                    if record:
-                        _record(b, nrec, bout, pos, quat, vel, Lb, mass, inertia, inv_inertia, gravity, Rm, active,
-                                diss_total, pe_ref, sph_first, sph_force, sph_point, rec_pos, rec_quat, rec_vel,
-                                rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss, rec_sforce,
-                                rec_spoint, record_contacts)
+                    for c in loop(npc):
+                        _pair_range(c * NPR // npc, (c + 1) * NPR // npc, law, dt, pairs, sph_body,
+                                    body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm, inv_mass,
+                                    inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q)
+                for c in loop(nb):
+                    # packed here: a parallel loop takes arrays, not tuples
+                    bodies = (pos, quat, vel, Lb, mass, inertia, inv_mass, inv_inertia, reach, box_c, box_h,
+                              body_mat, force, torque, Rm, vpred, wpred, active, was_active, pos_build,
+                              quat_build, near_list, pair_body)
+                    spheres = (sph_first, sph_off, sph_rad, sph_x, sph_force, sph_point)
+                    planes = (pl_point, pl_normal, pl_mat, shear_pl)
+                    meshd = ((m_v, m_f, m_fn, m_fe, m_en, m_vn, m_tol, m_glo, m_gp, m_gn, m_cs, m_ct, m_tlo,
+               m_thi), feat_mat, cand_counts, cand_tris, msh_key, msh_shear,
+                             (mscr0, mscr1, mscr2, mscr3, mscr4, mscr5, mscr6))
+                    pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj)
+                    books = (bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref)
+                    recs = (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe,
+                            rec_diss, rec_sforce, rec_spoint)
+                    _body_range(c * B // nb, (c + 1) * B // nb, phase, t, dt, law, gravity, skin,
+                                max_overlap_frac, gap_steps, record, nrec, bodies, spheres, params,
+                                planes, has_mesh, meshd, pairsd, books, recs, record_contacts)
             if record:
                 rec_time[nrec] = t
                 nrec += 1
