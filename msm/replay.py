@@ -4,6 +4,7 @@ What goes into the recording (entity paths, world frame z up, metres)::
 
     /world                                   ViewCoordinates RIGHT_HAND_Z_UP (static)
     /world/surfaces/<k>                      Boxes3D, a thin slab under each plane (static)
+    /world/surfaces/mesh_<name>              Mesh3D, each triangle-mesh surface (static)
     /world/bodies/<body>                     Transform3D over time (pose of the body frame)
     /world/bodies/<body>/spheres             Ellipsoids3D, the sub-spheres in the body frame (static)
     /world/bodies/<body>/touching            Ellipsoids3D, the sub-spheres in contact (per frame)
@@ -94,6 +95,7 @@ class _Run:
     bodies: list
     surfaces: list = field(default_factory=list)  # [(point (3,), normal (3,))]
     title: str = "msm run"
+    meshes: list = field(default_factory=list)  # [(name, vertices (V, 3) m, faces (F, 3) int)]
 
 
 def _entity_name(name: str, taken: set) -> str:
@@ -170,6 +172,23 @@ def _surface(s):
     return p, nrm / ln
 
 
+def _mesh(m, k):
+    """(name, vertices (V, 3) float32, faces (F, 3) uint32) of a dict or an object with
+    ``vertices`` and ``faces`` (a MeshSurface, a trimesh)."""
+    if isinstance(m, dict):
+        name, v, f = m.get("name", f"mesh{k}"), m.get("vertices"), m.get("faces")
+    else:
+        name, v, f = getattr(m, "name", f"mesh{k}"), getattr(m, "vertices", None), getattr(m, "faces", None)
+    v = np.asarray(v, float)
+    f = np.asarray(f)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or not np.all(np.isfinite(v)):
+        raise ValueError(f"mesh surface {k}: give finite vertices (V, 3) and faces (F, 3), got "
+                         f"{v.shape} and {f.shape}")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"mesh surface {k}: face indices must lie in 0..{len(v) - 1}")
+    return str(name or f"mesh{k}"), v.astype(np.float32), f.astype(np.uint32)
+
+
 def _as_run(result) -> _Run:
     """Per-body views of a ``DropResult`` (one body) or a many-body ``Trajectory``.
 
@@ -210,7 +229,8 @@ def _as_run(result) -> _Run:
                                 v.contact_force, n, body.n, lab)
             views.append(v)
         surfaces = [_surface(s) for s in getattr(result, "surfaces", None) or []]
-        return _Run(t, views, surfaces, title=getattr(result, "name", "msm scene"))
+        meshes = [_mesh(m, k) for k, m in enumerate(getattr(result, "meshes", None) or [])]
+        return _Run(t, views, surfaces, title=getattr(result, "name", "msm scene"), meshes=meshes)
 
     body = getattr(result, "body", None)
     if body is None or not hasattr(body, "centers"):
@@ -333,6 +353,10 @@ def _build_chunks(run: _Run, idx: np.ndarray, force_scale):
             centers=[p - nrm * thick / 2], half_sizes=[[half, half, thick / 2]],
             quaternions=[rr.Quaternion(xyzw=_quat_z_to(nrm))], colors=[_SURFACE_COLOR],
             fill_mode="solid")))
+    taken: set = set()
+    for k, (name, verts, faces) in enumerate(run.meshes):  # triangle-mesh surfaces (static)
+        chunks.append(_static(rr, Chunk, f"world/surfaces/mesh_{_entity_name(name, taken)}", rr.Mesh3D(
+            vertex_positions=verts, triangle_indices=faces, albedo_factor=_SURFACE_COLOR)))
     scale = _force_scale(run, idx) if force_scale is None else float(force_scale)
     times = run.time[idx]
     index = [rr.TimeColumn("sim_time", duration=times), rr.TimeColumn("frame", sequence=idx)]

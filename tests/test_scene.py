@@ -183,3 +183,15 @@ def test_drop_onto_settled_bed_and_replay(settled, tmp_path):
     n_pts = sum(len(np.array(r).reshape(-1, 3)) for c in pts
                 for r in pa.Table.from_batches([c.to_record_batch()]).column("Points3D:positions").to_pylist())
     assert n_pts == int(np.sum(tr.contact_body == k)) > 0
+    # the bin's walls: one static Mesh3D with the mesh surface's own vertices and triangles
+    box = sc.meshes[0]
+    mesh = [c for c in chunks if c.entity_path.startswith("/world/surfaces/mesh_")]
+    assert len(mesh) == 1 and mesh[0].is_static
+    m = pa.Table.from_batches([mesh[0].to_record_batch()])
+    verts = np.array(m.column("Mesh3D:vertex_positions").to_pylist()[0])
+    tris = np.array(m.column("Mesh3D:triangle_indices").to_pylist()[0])
+    np.testing.assert_allclose(verts, box.vertices, atol=1e-7)  # stored as float32
+    np.testing.assert_array_equal(tris, box.faces)
+    # deterministic: the same trajectory gives the same file
+    q = msm.replay.save_rrd(tr, tmp_path / "bed2.rrd")
+    assert q.read_bytes() == p.read_bytes()

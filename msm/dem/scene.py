@@ -87,7 +87,8 @@ class Trajectory:
     ``contact_body`` (body index), ``contact_sphere`` (sub-sphere index within
     the body), ``contact_point`` (world, m) and ``contact_force`` (N, the total
     force on that sub-sphere).  ``surfaces``: the planes as dicts with
-    ``point`` and ``normal``.  The layout is what :func:`msm.replay.save_rrd`
+    ``point`` and ``normal``; ``meshes``: the triangle-mesh surfaces as dicts
+    with ``name``, ``vertices`` (V, 3) m and ``faces`` (F, 3).  The layout is what :func:`msm.replay.save_rrd`
     reads.
     """
 
@@ -111,6 +112,7 @@ class Trajectory:
     contact_point: np.ndarray | None = None
     contact_force: np.ndarray | None = None
     surfaces: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)
     params: dict = field(default_factory=dict)
     name: str = "msm scene"
 
@@ -613,7 +615,7 @@ class Scene:
                 rec = _rec_buffers(n_rec, B, S if record_contacts else 0)
                 status, steps, got = kernel(
                     n, done, stride, t, dt, st["law"], self.gravity, st["skin"], max_overlap_fraction,
-                    gap_steps, st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"], st["inertia"],
+                    gap_steps, 8 * numba.get_num_threads(), st["pos"], st["quat"], st["vel"], st["Lb"], st["mass"], st["inertia"],
                     st["inv_mass"], st["inv_inertia"], st["reach"], st["box_c"], st["box_h"],
                     st["body_mat"], st["force"], st["torque"], st["Rm"], st["vpred"],
                     st["wpred"], st["active"], st["was_active"], st["pos_build"], st["quat_build"],
@@ -787,6 +789,8 @@ class Scene:
             kinetic_energy=cat["ke"], elastic_energy=cat["el"], dissipated_energy=cat["diss"],
             potential_energy=cat["pe"], impacts=impacts,
             surfaces=[{"point": p.point.copy(), "normal": p.normal.copy()} for p in self.planes],
+            meshes=[{"name": m.name, "vertices": m.vertices.copy(), "faces": m.faces.copy()}
+                    for m in self.meshes],
             params=params, name=self.name, **kw)
 
 
