@@ -25,6 +25,8 @@ Parameter values (strings, kept readable in the table):
 ``material``  the body's material name
 ``body``      ``"sphere:DIAMETER_M"`` or the path of a MultiSphere JSON model
 ``contact``   a contact law name (``"hertz_tsuji"``, ...)
+``scene``     ``"bin"``: a fruit dropped onto a settled bin of ``k`` fruit
+              (:func:`run_scene_case`: ``k``, ``box``, ``seed``, ``bed_body``, ...)
 ============  ================================================================
 """
 from __future__ import annotations
@@ -190,6 +192,9 @@ def run_case(params: dict) -> dict:
     import msm
 
     p = dict(params)
+    scene = p.pop("scene", None)
+    if scene is not None:
+        return run_scene_case(scene, p)
     material = p.pop("material", "apple")
     body = _body(p.pop("body", "sphere:0.07"), material)
     if "height" not in p:
@@ -202,6 +207,49 @@ def run_case(params: dict) -> dict:
         kwargs["seed"] = seed
     kwargs.update(p)
     return summarise(msm.drop(body, height, **kwargs))
+
+
+def run_scene_case(scene: str, p: dict) -> dict:
+    """A many-body case (``params["scene"]``): ``"bin"``: ``k`` fruit (``bed_body``, default
+    the dropped ``body``) inserted at random (``seed``) into an open bin of ``box``
+    ``"LX,LY,LZ"`` m with walls of ``surface``, settled (at most ``settle_time`` s), then
+    ``body`` dropped with its lowest point ``height`` m above the bed and run for
+    ``duration`` s.  The row is :func:`summarise` of the dropped fruit's impacts, plus
+    ``n_bodies`` and ``bed_settled`` (whether the bed came to rest).  Other keys go to
+    :meth:`msm.Scene.run` (``dt``, ...)."""
+    from types import SimpleNamespace
+
+    from .dem.containers import OpenBox
+    from .dem.scene import fill_bin
+
+    if scene != "bin":
+        raise ValueError(f"scene={scene!r}: the only scene case is 'bin'")
+    material = p.pop("material", "apple")
+    body = _body(p.pop("body", "sphere:0.07"), material)
+    bed = _body(p.pop("bed_body"), material) if "bed_body" in p else body
+    if "height" not in p:
+        raise ValueError("a bin case needs a height (m) of the dropped fruit above the bed")
+    height = float(p.pop("height"))
+    try:
+        size = tuple(float(x) for x in str(p.pop("box", "0.3,0.3,0.3")).split(","))
+    except ValueError:
+        size = ()
+    if len(size) != 3:
+        raise ValueError("box must be 'LX,LY,LZ' in metres, e.g. '0.3,0.3,0.3'")
+    k = int(p.pop("k", 10))
+    seed = int(p.pop("seed", 0))
+    settle_time = float(p.pop("settle_time", 2.0))
+    duration = float(p.pop("duration", 0.3))
+    orientation, oseed = _orientation(p.pop("orientation", "identity"))
+    sc = fill_bin(bed, k, OpenBox(size, material=p.pop("surface", "wood")), seed=seed,
+                  material=material, contact=p.pop("contact", "hertz_tsuji"))
+    settled = sc.settle(max_time=settle_time, **p)
+    i = sc.drop_body(body, height, orientation=orientation, seed=oseed, material=material)
+    tr = sc.run(duration, **p)
+    row = summarise(SimpleNamespace(impacts=tr.impacts[i], body=body))
+    row["n_bodies"] = tr.n_bodies
+    row["bed_settled"] = bool(settled.params.get("at_rest", False))
+    return row
 
 
 # ------------------------------------------------------------ execution

@@ -195,3 +195,19 @@ def test_drop_onto_settled_bed_and_replay(settled, tmp_path):
     # deterministic: the same trajectory gives the same file
     q = msm.replay.save_rrd(tr, tmp_path / "bed2.rrd")
     assert q.read_bytes() == p.read_bytes()
+
+
+def test_sweep_runs_a_bin_case():
+    """msm.sweep.run_case with scene="bin": two fruit settled in a narrow bin (stacked),
+    a third dropped onto them hits head-on at the free-fall speed sqrt(2 g h)."""
+    from msm.sweep import run_case
+
+    h = 0.04
+    row = run_case({"scene": "bin", "k": 2, "box": "0.03,0.03,0.12", "body": "sphere:0.025",
+                    "material": "apple", "height": h, "seed": 2, "settle_time": 0.6,
+                    "duration": 0.15})
+    assert row["n_bodies"] == 3 and row["n_impacts"] >= 1
+    assert row["first_impact_speed"] == pytest.approx(np.sqrt(2 * 9.81 * h), rel=0.1)
+    assert row["first_peak_force"] > 0 and row["first_absorbed_energy"] > 0
+    with pytest.raises(ValueError, match="only scene case"):
+        run_case({"scene": "chute", "height": 0.1})
