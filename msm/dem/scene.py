@@ -723,7 +723,7 @@ class Scene:
         E.rotations(st["quat"], st["Rm"])
         w = np.einsum("bij,bj->bi", st["Rm"], st["Lb"] / st["inertia"])
         ke = np.array([E.kinetic_energy(b, st["vel"], st["Lb"], st["mass"], st["inertia"]) for b in range(B)])
-        pe = -st["mass"] * ((st["pos"] - st["pe_ref"]) @ self.gravity)
+        pe = -st["mass"] * np.sum((st["pos"] - st["pe_ref"]) * self.gravity, axis=1)  # no BLAS call
         fr = {"time": [np.array([self.time])], "pos": [st["pos"].copy()[None]], "quat": [st["quat"].copy()[None]],
               "vel": [st["vel"].copy()[None]], "w": [w[None]], "fn": [st["bout"][None, :, E.O_FN].copy()],
               "ft": [np.linalg.norm(st["bout"][None, :, E.O_FTX:E.O_FTZ + 1], axis=2)],

@@ -412,7 +412,7 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
 BOX_MARGIN = 1e-9  # m: a body whose bounding box clears a plane by less still computes its spheres
 
 
-@njit
+@njit(inline="always")
 def _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, diss_total, bstat,
                    sph_first, sph_force, sph_point, pos, Rm):
     """Impact bookkeeping of body ``b`` for a step where it touches or an impact is open."""
@@ -590,9 +590,12 @@ def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_
             _matrix_b(b, quat, Rm)
             act = near_list[b] != 0
             if not act:
-                bx = pos[b, 0] + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
-                by = pos[b, 1] + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
-                bz = pos[b, 2] + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
+                bx = (pos[b, 0]
+                      + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2])
+                by = (pos[b, 1]
+                      + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2])
+                bz = (pos[b, 2]
+                      + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2])
                 for p in range(pl_point.shape[0]):
                     nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
                     gap = (bx - pl_point[p, 0]) * nx + (by - pl_point[p, 1]) * ny + (bz - pl_point[p, 2]) * nz
@@ -607,9 +610,12 @@ def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_
                 hm = 0.5 * dt / mass[b]
                 for k in range(3):
                     vpred[b, k] = vel[b, k] + hm * force[b, k] + 0.5 * dt * gravity[k]
-                l0 = Lb[b, 0] + 0.5 * dt * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
-                l1 = Lb[b, 1] + 0.5 * dt * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
-                l2 = Lb[b, 2] + 0.5 * dt * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
+                l0 = Lb[b, 0] + 0.5 * dt * (Rm[b, 0, 0] * torque[b, 0]
+                                            + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
+                l1 = Lb[b, 1] + 0.5 * dt * (Rm[b, 0, 1] * torque[b, 0]
+                                            + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
+                l2 = Lb[b, 2] + 0.5 * dt * (Rm[b, 0, 2] * torque[b, 0]
+                                            + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
                 w0 = l0 * inv_inertia[b, 0]
                 w1 = l1 * inv_inertia[b, 1]
                 w2 = l2 * inv_inertia[b, 2]
@@ -866,8 +872,8 @@ def _make_steps(parallel):
                              (mscr0, mscr1, mscr2, mscr3, mscr4, mscr5, mscr6))
                     pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj)
                     books = (bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref)
-                    recs = (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe,
-                            rec_diss, rec_sforce, rec_spoint)
+                    recs = (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
+                            rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint)
                     _body_range(c * B // nb, (c + 1) * B // nb, phase, t, dt, law, gravity, skin,
                                 max_overlap_frac, gap_steps, record, nrec, bodies, spheres, params,
                                 planes, has_mesh, meshd, pairsd, books, recs, record_contacts)
