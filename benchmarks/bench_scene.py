@@ -11,9 +11,16 @@ Prints CPU seconds (process time, all threads) and wall seconds, compile exclude
 thread and with numba's default thread count; the cost and memory for 100 against 1000
 clumps (linearity); and a settling estimate for a bin of 1000 apples from a short run.
 
+Also: the one-off compile of the scene kernels (a fresh numba cache in a subprocess: two
+clumps on a plane, then in a meshed bin), with one thread and with two (the serial and the
+prange kernel).
+
 Run: python benchmarks/bench_scene.py [--quick]
 """
+import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import numba
@@ -60,8 +67,39 @@ def timed(n_bodies, steps, threads):
     return cpu, wall, tr, sc
 
 
+COMPILE = """
+import time, numpy as np, msm
+from msm.dem.scene import Scene
+from msm.dem.containers import OpenBox
+b = msm.MultiSphere([[0, 0, 0], [0.01, 0, 0]], [0.02, 0.02], mass=0.05)
+t = time.perf_counter()
+for surf in ("plane", "bin"):
+    sc = Scene()
+    if surf == "plane":
+        sc.add_plane(material="steel")
+    else:
+        sc.add_surface(OpenBox((0.3, 0.3, 0.2)))
+    sc.add_body(b, (0, 0, 0.05)); sc.add_body(b, (0.0, 0.0, 0.1))
+    sc.run(0.002, threads=THREADS)
+print(time.perf_counter() - t)
+"""
+
+
+def compile_seconds(threads):
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        code = COMPILE.replace("THREADS", str(threads))
+        run = lambda: float(subprocess.run([sys.executable, "-c", code], env=env,  # noqa: E731
+                                           capture_output=True, text=True, check=True).stdout)
+        return run(), run()
+
+
 def main():
     quick = "--quick" in sys.argv
+    for th in (1, 2):
+        cold, warm = compile_seconds(th)
+        print(f"compile, {th} thread(s): {cold:.1f} s with a fresh cache (first scene run, plane and "
+              f"meshed bin), {warm:.2f} s with the cache warm")
     steps = 2000 if quick else 20_000
     timed(10, 50, 1)  # compile / load the cache
     nthreads = numba.config.NUMBA_NUM_THREADS
