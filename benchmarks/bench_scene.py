@@ -107,11 +107,12 @@ def main():
     results = {}
     for n in (100, 1000):
         for th in sorted({1, nthreads}) if n == 100 else [1]:
-            cpu, wall, tr, sc = timed(n, steps, th)
+            runs = [timed(n, steps, th) for _ in range(3)]  # the median of 3 (a shared machine)
+            cpu, wall, tr, sc = sorted(runs, key=lambda r: r[0])[1]
             sps = n * 10 * steps / cpu
             results[n, th] = (cpu, wall, state_bytes(sc))
             peak = np.mean([i[0].peak_normal_force for i in tr.impacts if i])
-            print(f"  {n:5d} clumps, {th} thread(s): {cpu:7.2f} CPU-s, {wall:7.2f} wall-s, "
+            print(f"  {n:5d} clumps, {th} thread(s): {cpu:7.2f} CPU-s (median of 3), {wall:7.2f} wall-s, "
                   f"{sps / 1e6:6.1f} M sub-sphere steps/CPU-s, neighbour builds "
                   f"{tr.params['neighbour_builds']}, first-impact peak (mean) {peak:.1f} N, "
                   f"state {state_bytes(sc) / 1e6:.2f} MB")
