@@ -192,19 +192,18 @@ def tangential_force(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, fn, mu, zeta, m
 
 
 @njit(inline="always")
-def rolling_torque(m_roll, m_twist, wx, wy, wz, nx, ny, nz, dt, i_min):
-    """Rolling and twisting resistance of a body's contacts with one plane.
+def rolling_torque(m_roll, m_twist, wx, wy, wz, nx, ny, nz):
+    """Rolling and twisting resistance of one contact with normal ``n``.
 
-    Rolling: a constant torque opposing the spin about axes in the tangent plane,
-    of magnitude ``m_roll`` = sum_c mu_r F_n R (the directional constant-torque
-    model, Ai et al. 2011, Powder Technol. 206:269, "model A"), with
-    w_r = w - (w . n) n.  Twisting: ``m_twist`` = sum_c (3 pi / 16) mu F_n a, the
-    full-slip torque of a Hertzian patch of radius a = sqrt(R d) against spin
-    about the normal (Lubkin 1951; Johnson, Contact Mechanics, 1985, section
-    7.3); without it a point contact lets a fruit spin on its base for ever.
-    Each is capped so that one step can at most stop that spin (|M| dt <= I_min
-    |w|), never reverse it; ``dt = 0`` (a force evaluation without a step) is not
-    capped.  Returns the torque (mx, my, mz) on the body, world frame.
+    Rolling: a constant torque ``m_roll`` = mu_r F_n R opposing the spin about
+    axes in the tangent plane, w_r = w - (w . n) n (the directional
+    constant-torque model, Ai et al. 2011, Powder Technol. 206:269, "model A").
+    Twisting: ``m_twist`` = (3 pi / 16) mu F_n a, the full-slip torque of a
+    Hertzian patch of radius a = sqrt(R d) against spin about the normal
+    (Lubkin 1951; Johnson, Contact Mechanics, 1985, section 7.3); without it a
+    point contact lets a fruit spin on its base for ever.  ``w`` is the spin of
+    the body relative to the surface.  Returns the torque (mx, my, mz), world;
+    the body's sum is capped by :func:`cap_resistance`.
     """
     wn = wx * nx + wy * ny + wz * nz
     rx = wx - wn * nx
@@ -213,21 +212,32 @@ def rolling_torque(m_roll, m_twist, wx, wy, wz, nx, ny, nz, dt, i_min):
     mx = my = mz = 0.0
     w = math.sqrt(rx * rx + ry * ry + rz * rz)
     if m_roll > 0.0 and w > 0.0:
-        m = m_roll
-        if dt > 0.0:
-            m = min(m, i_min * w / dt)
-        mx -= m * rx / w
-        my -= m * ry / w
-        mz -= m * rz / w
+        mx -= m_roll * rx / w
+        my -= m_roll * ry / w
+        mz -= m_roll * rz / w
     if m_twist > 0.0 and wn != 0.0:
-        m = m_twist
-        if dt > 0.0:
-            m = min(m, i_min * abs(wn) / dt)
-        if wn < 0.0:
-            m = -m
+        m = m_twist if wn > 0.0 else -m_twist
         mx -= m * nx
         my -= m * ny
         mz -= m * nz
+    return mx, my, mz
+
+
+@njit(inline="always")
+def cap_resistance(mx, my, mz, wx, wy, wz, dt, i_min):
+    """Scale a body's summed resistance torque so one step can at most stop its spin.
+
+    |M| dt <= I_min |w| (a constant-torque model would otherwise reverse the
+    spin and chatter at rest); ``dt = 0`` (a force evaluation without a step)
+    is not capped.
+    """
+    m = math.sqrt(mx * mx + my * my + mz * mz)
+    if m == 0.0 or dt <= 0.0:
+        return mx, my, mz
+    cap = i_min * math.sqrt(wx * wx + wy * wy + wz * wz) / dt
+    if m > cap:
+        f = cap / m
+        return mx * f, my * f, mz * f
     return mx, my, mz
 
 
@@ -242,8 +252,8 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
     force, torque: (B, 3) world; sph_force, sph_point: (S, 3) per sub-sphere
     (force on the sphere and its last contact point); out: (8 + 2 P,) running
     per-body totals: [normal force, tangential x, y, z, max overlap, elastic
-    energy, any contact, max overlap fraction], then per plane the summed
-    rolling and twisting resistance torques (N m) of its contacts.
+    energy, any contact, max overlap fraction, then the summed rolling and
+    twisting resistance torque (x, y, z; N m)].
     """
     # angular velocity, world: R (L / I)
     iix = 1.0 / inertia[b, 0]
@@ -316,9 +326,13 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             msx += ry * ftz - rz * fty
             msy += rz * ftx - rx * ftz
             msz += rx * fty - ry * ftx
-            if fn > 0.0:  # rolling and twisting resistance, summed per plane (applied below)
-                out[8 + 2 * p] += params[b, p, P_MUR] * fn * rad
-                out[9 + 2 * p] += 0.1875 * math.pi * params[b, p, P_MU] * fn * math.sqrt(rad * d)
+            if fn > 0.0:  # rolling and twisting resistance, summed over contacts (capped below)
+                mrx, mry, mrz = rolling_torque(params[b, p, P_MUR] * fn * rad,
+                                               0.1875 * math.pi * params[b, p, P_MU] * fn * math.sqrt(rad * d),
+                                               wx, wy, wz, nx, ny, nz)
+                out[8] += mrx
+                out[9] += mry
+                out[10] += mrz
             out[0] += fn
             out[1] += ftx
             out[2] += fty
@@ -344,13 +358,10 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
         tx += dy * fsz - dz * fsy + msx
         ty += dz * fsx - dx * fsz + msy
         tz += dx * fsy - dy * fsx + msz
-    for p in range(P):
-        if out[8 + 2 * p] > 0.0 or out[9 + 2 * p] > 0.0:
-            mrx, mry, mrz = rolling_torque(out[8 + 2 * p], out[9 + 2 * p], wx, wy, wz, pl_normal[p, 0],
-                                           pl_normal[p, 1], pl_normal[p, 2], dt, i_min)
-            tx += mrx
-            ty += mry
-            tz += mrz
+    mrx, mry, mrz = cap_resistance(out[8], out[9], out[10], wx, wy, wz, dt, i_min)
+    tx += mrx
+    ty += mry
+    tz += mrz
     force[b, 0] = fx
     force[b, 1] = fy
     force[b, 2] = fz
@@ -519,14 +530,16 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         fx += cfx
         fy += cfy
         fz += cfz
-        mrx = mry = mrz = 0.0
         if fn > 0.0:
             mrx, mry, mrz = rolling_torque(params[b, p, P_MUR] * fn * rad,
                                            0.1875 * math.pi * params[b, p, P_MU] * fn * math.sqrt(rad * dmax),
-                                           wx, wy, wz, nx, ny, nz, dt, i_min)
-        tx += ay * cfz - az * cfy + mrx
-        ty += az * cfx - ax * cfz + mry
-        tz += ax * cfy - ay * cfx + mrz
+                                           wx, wy, wz, nx, ny, nz)
+            out[8] += mrx
+            out[9] += mry
+            out[10] += mrz
+        tx += ay * cfz - az * cfy
+        ty += az * cfx - ax * cfz
+        tz += ax * cfy - ay * cfx
         sph_force[sdeep, 0] += cfx
         sph_force[sdeep, 1] += cfy
         sph_force[sdeep, 2] += cfz
@@ -544,6 +557,10 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         else:
             out[5] += 0.4 * fe * dmax
         out[6] = 1.0
+    mrx, mry, mrz = cap_resistance(out[8], out[9], out[10], wx, wy, wz, dt, i_min)
+    tx += mrx
+    ty += mry
+    tz += mrz
     force[b, 0] = fx
     force[b, 1] = fy
     force[b, 2] = fz
@@ -611,7 +628,7 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
     """
     B = pos.shape[0]
     R = np.empty((3, 3))
-    out = np.zeros(8 + 2 * pl_point.shape[0])
+    out = np.zeros(11)
     v_half = np.empty(3)
     L_half = np.empty(3)
     nrec = 0
@@ -786,7 +803,7 @@ def compute_forces(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
                    pl_point, pl_normal, params, shear, force, torque, sph_force, sph_point):
     """Forces of the current state (before the first step); the springs do not advance."""
     R = np.empty((3, 3))
-    out = np.zeros(8 + 2 * pl_point.shape[0])
+    out = np.zeros(11)
     for b in range(pos.shape[0]):
         out[:] = 0.0
         quat_to_matrix(quat[b], R)
@@ -801,8 +818,9 @@ def compute_forces_merged(law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
                           curv_state):
     """:func:`compute_forces` with the curvature correction (:func:`merged_body_forces`)."""
     R = np.empty((3, 3))
-    out = np.zeros(8 + 2 * pl_point.shape[0])
+    out = np.zeros(11)
     for b in range(pos.shape[0]):
+        out[:] = 0.0
         quat_to_matrix(quat[b], R)
         merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                            pl_point, pl_normal, params, shear, 0.0, R, force, torque, sph_force,

@@ -285,7 +285,7 @@ class Scene:
         return mats, body_mat, pl_mat, mesh_mat
 
     def _param_table(self, mats, zeta_of, k_lin):
-        from .scene_engine import (N_PARAMS, P_ESTAR, P_GSTAR, P_KLIN, P_MU, P_SHARE, P_ZETA)
+        from .scene_engine import (N_PARAMS, P_ESTAR, P_GSTAR, P_KLIN, P_MU, P_MUR, P_SHARE, P_ZETA)
 
         M = len(mats)
         params = np.zeros((M, M, N_PARAMS))
@@ -303,6 +303,7 @@ class Scene:
                 params[a, b, P_GSTAR] = pr.effective_shear_modulus
                 params[a, b, P_ZETA] = zeta_of(pr.restitution)
                 params[a, b, P_MU] = pr.friction
+                params[a, b, P_MUR] = pr.rolling_friction
                 params[a, b, P_SHARE] = ca / (ca + cb)
                 params[a, b, P_KLIN] = k_lin.get((a, b), 0.0)
         return params, pairs

@@ -50,12 +50,13 @@ import numpy as np
 from numba import get_thread_id, prange
 
 from .._jit import pnjit, njit
-from .engine import _cos_sin, kinetic_energy, normal_force, quat_to_matrix
+from .engine import (_cos_sin, cap_resistance, kinetic_energy, normal_force, quat_to_matrix,
+                     rolling_torque)
 from .meshsurface import sphere_contacts_scratch
 
 # columns of the (M, M, N_PARAMS) material-pair table
-P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN, P_SHARE = range(6)
-N_PARAMS = 6
+P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN, P_SHARE, P_MUR = range(7)
+N_PARAMS = 7
 # columns of the per-pair output slots
 Q_FN, Q_FTX, Q_FTY, Q_FTZ, Q_D, Q_ELI, Q_ELJ, Q_DSI, Q_DSJ, Q_DD = range(10)
 N_Q = 10
@@ -347,9 +348,10 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
     """Contacts of sphere ``s`` with its mesh candidates (no allocation: ``scr_*`` are one
     thread's scratch rows, at least as many as the sphere has candidates).
 
-    Returns (status, fx, fy, fz, mx, my, mz, px, py, pz): the summed force and tangential
-    torque about the sphere centre, and the last contact point; status MESH_OVERFLOW when
-    the sphere has more contacts than history slots.
+    Returns (status, fx, fy, fz, mx, my, mz, px, py, pz, rx, ry, rz): the summed force and
+    tangential torque about the sphere centre, the last contact point, and the summed
+    (uncapped) rolling and twisting resistance torque; status MESH_OVERFLOW when the sphere
+    has more contacts than history slots.
     """
     (vertices, faces, face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol,
      grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo, tri_cell_hi) = mesh
@@ -362,12 +364,13 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
                                     face_normals, face_edges, edge_nfaces, vertex_nfaces, tri_tol, 0,
                                     True, scr_s, scr_f, scr_d, scr_n, scr_p, scr_wk)
     fx = fy = fz = mx = my = mz = px = py = pz = 0.0
+    rrx = rry = rrz = 0.0
     if m == 0:
         for q in range(nslot):
             msh_key[s, q, 0] = -1
-        return OK, fx, fy, fz, mx, my, mz, px, py, pz
+        return OK, fx, fy, fz, mx, my, mz, px, py, pz, rrx, rry, rrz
     if m > nslot:
-        return MESH_OVERFLOW, fx, fy, fz, mx, my, mz, px, py, pz
+        return MESH_OVERFLOW, fx, fy, fz, mx, my, mz, px, py, pz, rrx, rry, rrz
     rad = sph_rad[s]
     for c in range(m):
         kind = scr_f[c, 0]
@@ -394,6 +397,13 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
         mx += ry * ftz - rz * fty
         my += rz * ftx - rx * ftz
         mz += rx * fty - ry * ftx
+        if fn > 0.0:
+            qx, qy, qz = rolling_torque(params[mi, mj, P_MUR] * fn * rad,
+                                        0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * scr_d[c]),
+                                        w[b, 0], w[b, 1], w[b, 2], nx, ny, nz)
+            rrx += qx
+            rry += qy
+            rrz += qz
         px = scr_p[c, 0]
         py = scr_p[c, 1]
         pz = scr_p[c, 2]
@@ -406,7 +416,7 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
             msh_shear[s, q, 2] = scr_sh[q, 2]
         else:
             msh_key[s, q, 0] = -1
-    return OK, fx, fy, fz, mx, my, mz, px, py, pz
+    return OK, fx, fy, fz, mx, my, mz, px, py, pz, rrx, rry, rrz
 
 
 BOX_MARGIN = 1e-9  # m: a body whose bounding box clears a plane by less still computes its spheres
@@ -635,6 +645,7 @@ def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_
         bstat[b] = OK
         fx = fy = fz = 0.0
         tx = ty = tz = 0.0
+        rtx = rty = rtz = 0.0  # rolling and twisting resistance against surfaces (capped below)
         if active[b] != 0:
             mi = body_mat[b]
             for s in range(sph_first[b], sph_first[b + 1]):
@@ -672,19 +683,30 @@ def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_
                     msx += ry * ftz - rz * fty
                     msy += rz * ftx - rx * ftz
                     msz += rx * fty - ry * ftx
+                    if fn > 0.0:
+                        qx, qy, qz = rolling_torque(
+                            params[mi, mj, P_MUR] * fn * rad,
+                            0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * d),
+                            wpred[b, 0], wpred[b, 1], wpred[b, 2], nx, ny, nz)
+                        rtx += qx
+                        rty += qy
+                        rtz += qz
                     sph_point[s, 0] = cx + rx
                     sph_point[s, 1] = cy + ry
                     sph_point[s, 2] = cz + rz
                     touched = True
                 if has_mesh and cand_counts[s + 1] > cand_counts[s]:
                     tid = get_thread_id()
-                    st, rfx, rfy, rfz, rmx, rmy, rmz, rpx, rpy, rpz = _mesh_sphere(
+                    st, rfx, rfy, rfz, rmx, rmy, rmz, rpx, rpy, rpz, qx, qy, qz = _mesh_sphere(
                         law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vpred, wpred, Rm, inv_mass,
                         inv_inertia, params, mi, mesh, feat_mat, cand_counts, cand_tris, msh_key,
                         msh_shear, dt, bout, mscr[0][tid], mscr[1][tid], mscr[2][tid], mscr[3][tid],
                         mscr[4][tid], mscr[5][tid], mscr[6][tid])
                     if st != OK:
                         bstat[b] = st
+                    rtx += qx
+                    rty += qy
+                    rtz += qz
                     if rfx != 0.0 or rfy != 0.0 or rfz != 0.0:
                         fsx += rfx
                         fsy += rfy
@@ -763,6 +785,12 @@ def _body_range(b0, b1, phase, t, dt, law, gravity, skin, max_overlap_frac, gap_
                 sph_force[s, 1] = 0.0
                 sph_force[s, 2] = 0.0
             was_active[b] = 0
+        if rtx != 0.0 or rty != 0.0 or rtz != 0.0:
+            i_min = 1.0 / max(inv_inertia[b, 0], max(inv_inertia[b, 1], inv_inertia[b, 2]))
+            qx, qy, qz = cap_resistance(rtx, rty, rtz, wpred[b, 0], wpred[b, 1], wpred[b, 2], dt, i_min)
+            tx += qx
+            ty += qy
+            tz += qz
         force[b, 0] = fx
         force[b, 1] = fy
         force[b, 2] = fz
