@@ -161,18 +161,23 @@ def tangential_force(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, fn, mu, zeta, m
     tangential slip velocity (m/s) and ``n`` the contact normal.  The stretch is
     kept in the tangent plane, advanced by ``v_t dt``, and reset to what friction
     allows when the contact slides.  k_t = 8 G* sqrt(R d) (2/7 k for the linear law).
-    Returns (ftx, fty, ftz, sx, sy, sz, stored elastic energy).
+    Returns (ftx, fty, ftz, sx, sy, sz, stored elastic energy, energy dissipated in
+    this step by damping and slip).  Used by the drop and the scene kernels alike.
     """
     sn = sx * nx + sy * ny + sz * nz  # keep the spring in the tangent plane
-    sx = sx - sn * nx + vtx * dt
-    sy = sy - sn * ny + vty * dt
-    sz = sz - sn * nz + vtz * dt
+    sx = sx - sn * nx
+    sy = sy - sn * ny
+    sz = sz - sn * nz
     if mu <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if law == 3:
         kt = 2.0 / 7.0 * klin
     else:
         kt = 8.0 * Gstar * math.sqrt(R * d)
+    e_old = 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+    sx += vtx * dt
+    sy += vty * dt
+    sz += vtz * dt
     ct = 2.0 * zeta * math.sqrt(kt * meff)
     ftx = -kt * sx - ct * vtx
     fty = -kt * sy - ct * vty
@@ -188,7 +193,8 @@ def tangential_force(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, fn, mu, zeta, m
         sx = -ftx / kt
         sy = -fty / kt
         sz = -ftz / kt
-    return ftx, fty, ftz, sx, sy, sz, 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+    e_new = 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+    return ftx, fty, ftz, sx, sy, sz, e_new, -(ftx * vtx + fty * vty + ftz * vtz) * dt - (e_new - e_old)
 
 
 @njit(inline="always")
@@ -312,7 +318,7 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             zeta = params[b, p, P_ZETA]
             fn, fe, kn = normal_force(law, d, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
             # tangential: Mindlin spring with history, Coulomb cap
-            ftx, fty, ftz, sx, sy, sz, et = tangential_force(
+            ftx, fty, ftz, sx, sy, sz, et, _ = tangential_force(
                 law, shear[s, p, 0], shear[s, p, 1], shear[s, p, 2], vx - vn * nx, vy - vn * ny,
                 vz - vn * nz, nx, ny, nz, fn, params[b, p, P_MU], zeta, meff, params[b, p, P_GSTAR],
                 params[b, p, P_KLIN], rad, d, dt)
@@ -516,7 +522,7 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         Estar = params[b, p, P_ESTAR]
         zeta = params[b, p, P_ZETA]
         fn, fe, kn = normal_force(law, dmax, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
-        ftx, fty, ftz, sx, sy, sz, et = tangential_force(
+        ftx, fty, ftz, sx, sy, sz, et, _ = tangential_force(
             law, shear[s0, p, 0], shear[s0, p, 1], shear[s0, p, 2], vx - vn * nx, vy - vn * ny,
             vz - vn * nz, nx, ny, nz, fn, params[b, p, P_MU], zeta, meff, params[b, p, P_GSTAR],
             params[b, p, P_KLIN], rad, dmax, dt)

@@ -51,7 +51,7 @@ from numba import get_thread_id, prange
 
 from .._jit import pnjit, njit
 from .engine import (_cos_sin, cap_resistance, kinetic_energy, normal_force, quat_to_matrix,
-                     rolling_torque)
+                     rolling_torque, tangential_force)
 from .meshsurface import sphere_contacts_scratch
 
 # columns of the (M, M, N_PARAMS) material-pair table
@@ -70,47 +70,6 @@ N_IMPACT = 12
 # status codes
 OK, BLOWUP_NAN, BLOWUP_OVERLAP, IMPACT_OVERFLOW, REBUILD, MESH_OVERFLOW = range(6)
 MAX_MESH_CONTACTS = 6  # history slots per sub-sphere for mesh features
-
-
-@njit(inline="always")
-def _tangential(law, sx, sy, sz, vtx, vty, vtz, nx, ny, nz, dt, fn, d, Rc, meff, gstar, zeta,
-                mu, klin):
-    """Mindlin spring update and Coulomb cap.
-
-    Returns (ftx, fty, ftz, sx, sy, sz, elastic energy, dissipated energy this step).
-    The force opposes the relative tangential velocity ``vt`` of the sphere.
-    """
-    sn = sx * nx + sy * ny + sz * nz
-    sx -= sn * nx
-    sy -= sn * ny
-    sz -= sn * nz
-    if mu <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if law == 3:
-        kt = 2.0 / 7.0 * klin
-    else:
-        kt = 8.0 * gstar * math.sqrt(Rc * d)
-    e_old = 0.5 * kt * (sx * sx + sy * sy + sz * sz)
-    sx += vtx * dt
-    sy += vty * dt
-    sz += vtz * dt
-    ct = 2.0 * zeta * math.sqrt(kt * meff)
-    ftx = -kt * sx - ct * vtx
-    fty = -kt * sy - ct * vty
-    ftz = -kt * sz - ct * vtz
-    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
-    fmax = mu * (fn if fn > 0.0 else 0.0)
-    if ft > fmax:
-        scale = fmax / ft if ft > 0.0 else 0.0
-        ftx *= scale
-        fty *= scale
-        ftz *= scale
-        sx = -ftx / kt
-        sy = -fty / kt
-        sz = -ftz / kt
-    e_new = 0.5 * kt * (sx * sx + sy * sy + sz * sz)
-    diss = -(ftx * vtx + fty * vty + ftz * vtz) * dt - (e_new - e_old)
-    return ftx, fty, ftz, sx, sy, sz, e_new, diss
 
 
 @njit(inline="always")
@@ -138,9 +97,9 @@ def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, R
     zeta = params[mi, mj, P_ZETA]
     klin = params[mi, mj, P_KLIN]
     fn, fe, _ = normal_force(law, d, dd, rad, meff, params[mi, mj, P_ESTAR], zeta, klin)
-    ftx, fty, ftz, sx, sy, sz, et, dt_diss = _tangential(
-        law, sx, sy, sz, vx - vn * nx, vy - vn * ny, vz - vn * nz, nx, ny, nz, dt, fn, d, rad,
-        meff, params[mi, mj, P_GSTAR], zeta, params[mi, mj, P_MU], klin)
+    ftx, fty, ftz, sx, sy, sz, et, dt_diss = tangential_force(
+        law, sx, sy, sz, vx - vn * nx, vy - vn * ny, vz - vn * nz, nx, ny, nz, fn,
+        params[mi, mj, P_MU], zeta, meff, params[mi, mj, P_GSTAR], klin, rad, d, dt)
     el = (0.5 * fe * d if law == 3 else 0.4 * fe * d) + et
     diss = (fn - fe) * dd * dt + dt_diss
     return fn, fe, ftx, fty, ftz, sx, sy, sz, el, diss, dd
@@ -307,10 +266,10 @@ def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel,
     zeta = params[mi, mj, P_ZETA]
     klin = params[mi, mj, P_KLIN]
     fn, fe, _ = normal_force(law, d, dd, Rc, meff, params[mi, mj, P_ESTAR], zeta, klin)
-    ftx, fty, ftz, sx, sy, sz, et, tdiss = _tangential(
+    ftx, fty, ftz, sx, sy, sz, et, tdiss = tangential_force(
         law, pair_shear[k, 0], pair_shear[k, 1], pair_shear[k, 2], vx - vn * nx, vy - vn * ny,
-        vz - vn * nz, nx, ny, nz, dt, fn, d, Rc, meff, params[mi, mj, P_GSTAR], zeta,
-        params[mi, mj, P_MU], klin)
+        vz - vn * nz, nx, ny, nz, fn, params[mi, mj, P_MU], zeta, meff, params[mi, mj, P_GSTAR], klin,
+        Rc, d, dt)
     pair_shear[k, 0] = sx
     pair_shear[k, 1] = sy
     pair_shear[k, 2] = sz
