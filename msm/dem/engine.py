@@ -606,6 +606,29 @@ def kinetic_energy(b, vel, Lb, mass, inertia):
     return ke
 
 
+@njit(inline="always")
+def contact_centroid(s0, s1, sph_force, sph_point, ox, oy, oz):
+    """Force-weighted mean contact point of spheres ``s0:s1`` relative to ``(ox, oy, oz)``.
+
+    Weights |f_x| + |f_y| + |f_z| of each sphere's contact force.  Returns (weight sum,
+    px, py, pz), world frame; the point is (0, 0, 0) when nothing touches.
+    """
+    wsum = 0.0
+    px = py = pz = 0.0
+    for s in range(s0, s1):
+        fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
+        if fs > 0.0:
+            wsum += fs
+            px += fs * (sph_point[s, 0] - ox)
+            py += fs * (sph_point[s, 1] - oy)
+            pz += fs * (sph_point[s, 2] - oz)
+    if wsum > 0.0:
+        px /= wsum
+        py /= wsum
+        pz /= wsum
+    return wsum, px, py, pz
+
+
 @njit
 def run_steps(n_steps, stride, t0, dt, law, gravity,
               pos, quat, vel, Lb, mass, inertia, bound_r,
@@ -717,19 +740,9 @@ def run_steps(n_steps, stride, t0, dt, law, gravity,
                 if out[0] > impacts[b, k, I_PEAKF]:
                     impacts[b, k, I_PEAKF] = out[0]
                     # impact point: mean contact point of the spheres in contact, body frame
-                    wsum = 0.0
-                    px = py = pz = 0.0
-                    for s in range(sph_first[b], sph_first[b + 1]):
-                        fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
-                        if fs > 0.0:
-                            wsum += fs
-                            px += fs * (sph_point[s, 0] - pos[b, 0])
-                            py += fs * (sph_point[s, 1] - pos[b, 1])
-                            pz += fs * (sph_point[s, 2] - pos[b, 2])
+                    wsum, px, py, pz = contact_centroid(sph_first[b], sph_first[b + 1], sph_force,
+                                                        sph_point, pos[b, 0], pos[b, 1], pos[b, 2])
                     if wsum > 0.0:
-                        px /= wsum
-                        py /= wsum
-                        pz /= wsum
                         impacts[b, k, I_PX] = R[0, 0] * px + R[1, 0] * py + R[2, 0] * pz
                         impacts[b, k, I_PY] = R[0, 1] * px + R[1, 1] * py + R[2, 1] * pz
                         impacts[b, k, I_PZ] = R[0, 2] * px + R[1, 2] * py + R[2, 2] * pz

@@ -50,8 +50,8 @@ import numpy as np
 from numba import get_thread_id, prange
 
 from .._jit import pnjit, njit
-from .engine import (_cos_sin, cap_resistance, kinetic_energy, normal_force, quat_to_matrix,
-                     rolling_torque, tangential_force)
+from .engine import (_cos_sin, cap_resistance, contact_centroid, kinetic_energy, normal_force,
+                     quat_to_matrix, rolling_torque, tangential_force)
 from .meshsurface import sphere_contacts_scratch
 
 # columns of the (M, M, N_PARAMS) material-pair table
@@ -412,19 +412,9 @@ def _impact_update(b, t, dt, bout, gap_steps, imp_state, impacts, n_impacts, dis
             imp_state[b, 1] = 0.0
             if bout[b, O_FN] > impacts[b, k, I_PEAKF]:
                 impacts[b, k, I_PEAKF] = bout[b, O_FN]
-                wsum = 0.0
-                px = py = pz = 0.0
-                for s in range(sph_first[b], sph_first[b + 1]):
-                    fs = abs(sph_force[s, 0]) + abs(sph_force[s, 1]) + abs(sph_force[s, 2])
-                    if fs > 0.0:
-                        wsum += fs
-                        px += fs * (sph_point[s, 0] - pos[b, 0])
-                        py += fs * (sph_point[s, 1] - pos[b, 1])
-                        pz += fs * (sph_point[s, 2] - pos[b, 2])
+                wsum, px, py, pz = contact_centroid(sph_first[b], sph_first[b + 1], sph_force, sph_point,
+                                                    pos[b, 0], pos[b, 1], pos[b, 2])
                 if wsum > 0.0:
-                    px /= wsum
-                    py /= wsum
-                    pz /= wsum
                     impacts[b, k, I_PX] = Rm[b, 0, 0] * px + Rm[b, 1, 0] * py + Rm[b, 2, 0] * pz
                     impacts[b, k, I_PY] = Rm[b, 0, 1] * px + Rm[b, 1, 1] * py + Rm[b, 2, 1] * pz
                     impacts[b, k, I_PZ] = Rm[b, 0, 2] * px + Rm[b, 1, 2] * py + Rm[b, 2, 2] * pz
