@@ -18,7 +18,7 @@ from . import contact as _contact
 from . import engine as _engine
 from .results import DropResult, Impact
 from .state import contact_params, flatten_bodies, min_effective_mass
-from .timestep import step_limits
+from .timestep import check_dt, step_limits
 
 __all__ = ["drop", "SimulationError", "prepare_drop"]
 
@@ -91,15 +91,7 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
                       G_star=pr.effective_shear_modulus if pr.friction > 0 else 0.0, zeta=zeta,
                       speed=speed, density=mat.density, shear_modulus=mat.shear_modulus,
                       poisson=mat.poisson_ratio, law=contact, k_linear=k_lin)
-    if dt is None:
-        dt = lim.automatic
-    elif not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive time step (s), got {dt!r}")
-    elif dt > lim.critical and not allow_unstable_dt:
-        raise ValueError(
-            f"time step dt = {dt:.3g} s exceeds the stable limit {lim.critical:.3g} s of this contact "
-            f"(Hertz contact time {lim.contact_time:.3g} s); use dt <= {lim.critical:.3g} s, or dt=None "
-            f"for the automatic {lim.automatic:.3g} s (pass allow_unstable_dt=True to run anyway)")
+    dt = check_dt(dt, lim, allow_unstable_dt=allow_unstable_dt)
     if dt > lim.contact_time / MIN_STEPS_PER_CONTACT:
         warnings.warn(f"dt = {dt:.3g} s resolves the Hertz contact time {lim.contact_time:.3g} s with only "
                       f"{lim.contact_time / dt:.1f} steps: peak force and restitution may be off by several "

@@ -247,6 +247,28 @@ def cap_resistance(mx, my, mz, wx, wy, wz, dt, i_min):
     return mx, my, mz
 
 
+@njit(inline="always")
+def contact_point_motion(b, ax, ay, az, nx, ny, nz, vel, wx, wy, wz, R, imass, iix, iiy, iiz):
+    """Velocity of a body's contact point and its effective mass along the normal.
+
+    ``a`` (world, m) runs from the centre of mass to the contact point, ``n`` is the
+    contact normal, ``w`` the body's angular velocity (world).  Returns (vx, vy, vz, vn,
+    m*) with m* = 1 / (1/m + u . I^-1 u), u = R^T (a x n) in the principal frame.
+    """
+    vx = vel[b, 0] + wy * az - wz * ay
+    vy = vel[b, 1] + wz * ax - wx * az
+    vz = vel[b, 2] + wx * ay - wy * ax
+    vn = vx * nx + vy * ny + vz * nz
+    ux = ay * nz - az * ny
+    uy = az * nx - ax * nz
+    uz = ax * ny - ay * nx
+    ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
+    uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
+    ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
+    meff = 1.0 / (imass + ubx * ubx * iix + uby * uby * iiy + ubz * ubz * iiz)
+    return vx, vy, vz, vn, meff
+
+
 @njit
 def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, sph_rad,
                 pl_point, pl_normal, params, shear, dt, R, force, torque, sph_force,
@@ -300,20 +322,10 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
             rc = -gap
             rx, ry, rz = rc * nx, rc * ny, rc * nz
             ax, ay, az = dx + rx, dy + ry, dz + rz  # centre of mass -> contact point
-            # velocity of the contact point
-            vx = vel[b, 0] + wy * az - wz * ay
-            vy = vel[b, 1] + wz * ax - wx * az
-            vz = vel[b, 2] + wx * ay - wy * ax
-            vn = vx * nx + vy * ny + vz * nz
+            # velocity of the contact point, effective mass at it
+            vx, vy, vz, vn, meff = contact_point_motion(b, ax, ay, az, nx, ny, nz, vel, wx, wy, wz, R,
+                                                        imass, iix, iiy, iiz)
             dd = -vn
-            # effective mass: 1 / (1/m + u . I^-1 u), u = R^T (a x n)
-            ux = ay * nz - az * ny
-            uy = az * nx - ax * nz
-            uz = ax * ny - ay * nx
-            ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
-            uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
-            ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
-            meff = 1.0 / (imass + ubx * ubx * iix + uby * uby * iiy + ubz * ubz * iiz)
             Estar = params[b, p, P_ESTAR]
             zeta = params[b, p, P_ZETA]
             fn, fe, kn = normal_force(law, d, dd, rad, meff, Estar, zeta, params[b, p, P_KLIN])
@@ -501,18 +513,9 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
             shear[s0, p, 2] = 0.0
             continue
         ax, ay, az = px - pos[b, 0], py - pos[b, 1], pz - pos[b, 2]  # centre of mass -> contact point
-        vx = vel[b, 0] + wy * az - wz * ay
-        vy = vel[b, 1] + wz * ax - wx * az
-        vz = vel[b, 2] + wx * ay - wy * ax
-        vn = vx * nx + vy * ny + vz * nz
+        vx, vy, vz, vn, meff = contact_point_motion(b, ax, ay, az, nx, ny, nz, vel, wx, wy, wz, R,
+                                                    imass, iix, iiy, iiz)
         dd = -vn
-        ux = ay * nz - az * ny
-        uy = az * nx - ax * nz
-        uz = ax * ny - ay * nx
-        ubx = R[0, 0] * ux + R[1, 0] * uy + R[2, 0] * uz
-        uby = R[0, 1] * ux + R[1, 1] * uy + R[2, 1] * uz
-        ubz = R[0, 2] * ux + R[1, 2] * uy + R[2, 2] * uz
-        meff = 1.0 / (imass + ubx * ubx * iix + uby * uby * iiy + ubz * ubz * iiz)
         rad = curv_state[b, p]
         if rad <= 0.0:
             rad = curvature_lookup(curv[b, 0], ubn0, ubn1, ubn2)

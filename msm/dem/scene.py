@@ -40,6 +40,7 @@ import numpy as np
 from .. import materials as _materials
 from .. import quaternion as _quat
 from ..body import MultiSphere
+from .timestep import check_dt
 
 __all__ = ["Scene", "Trajectory", "fill_bin"]
 
@@ -568,17 +569,8 @@ class Scene:
             self._state["fresh"] = True
         st = self._state
         lim = st["limits"]
-        if dt is None:
-            dt = lim.automatic
-        elif not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive time step (s), got {dt!r}")
-        elif dt > lim.critical and not allow_unstable_dt:
-            raise ValueError(
-                f"time step dt = {dt:.3g} s exceeds the stable limit {lim.critical:.3g} s of the stiffest "
-                f"contact in this scene (Hertz contact time {lim.contact_time:.3g} s); use dt <= "
-                f"{lim.critical:.3g} s, or dt=None for the automatic {lim.automatic:.3g} s "
-                "(pass allow_unstable_dt=True to run anyway)")
-        dt = float(dt)
+        dt = check_dt(dt, lim, allow_unstable_dt=allow_unstable_dt,
+                      what="the stiffest contact in this scene")
         if record_every is None:
             record_every = max(lim.contact_time / 25.0, duration / 2000.0)
         if not (np.isfinite(record_every) and record_every > 0):

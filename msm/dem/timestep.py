@@ -23,11 +23,13 @@ so the chosen step is safe whichever sphere touches first.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass
 
 from .contact import HERTZ_TIME
 
-__all__ = ["StepLimits", "step_limits", "STEPS_PER_CONTACT"]
+__all__ = ["StepLimits", "step_limits", "check_dt", "STEPS_PER_CONTACT"]
 
 STEPS_PER_CONTACT = 60   # the automatic dt resolves the shortest contact with this many steps
 
@@ -81,3 +83,21 @@ def step_limits(*, meff_min, radii, E_star, G_star, zeta, speed, density=None,
     # resolve it more finely
     auto = min(tc / (STEPS_PER_CONTACT * (1.0 + 2.0 * zeta)), 0.5 * crit)
     return StepLimits(contact_time=tc, critical=crit, rayleigh=rayleigh, automatic=auto)
+
+
+def check_dt(dt, lim: StepLimits, *, allow_unstable_dt=False, what="this contact") -> float:
+    """The time step to use: ``lim.automatic`` for None, else ``dt`` once validated.
+
+    A dt above the stable limit is refused (ValueError naming the limit and the fix)
+    unless ``allow_unstable_dt``; blow-ups are then still caught during the run.
+    """
+    if dt is None:
+        return float(lim.automatic)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive time step (s), got {dt!r}")
+    if dt > lim.critical and not allow_unstable_dt:
+        raise ValueError(
+            f"time step dt = {dt:.3g} s exceeds the stable limit {lim.critical:.3g} s of {what} "
+            f"(Hertz contact time {lim.contact_time:.3g} s); use dt <= {lim.critical:.3g} s, or dt=None "
+            f"for the automatic {lim.automatic:.3g} s (pass allow_unstable_dt=True to run anyway)")
+    return float(dt)
