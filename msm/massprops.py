@@ -54,6 +54,47 @@ class MassProperties:
 
 
 @njit
+def column_union_intervals(px, py, centers, radii, lo, hi):
+    """Merged intervals of the union of balls on the column ``(px, py)``.
+
+    ``lo`` and ``hi`` are scratch arrays of length ``n``; returns the number
+    ``m`` of merged intervals, written to ``lo[:m]``, ``hi[:m]``.
+    """
+    n = radii.shape[0]
+    m = 0
+    for s in range(n):
+        dx = px - centers[s, 0]
+        dy = py - centers[s, 1]
+        d2 = radii[s] * radii[s] - dx * dx - dy * dy
+        if d2 > 0.0:
+            half = np.sqrt(d2)
+            lo[m] = centers[s, 2] - half
+            hi[m] = centers[s, 2] + half
+            m += 1
+    if m == 0:
+        return 0
+    order = np.argsort(lo[:m])
+    a_lo = lo[:m][order]
+    a_hi = hi[:m][order]
+    k = 0
+    cur_a = a_lo[0]
+    cur_b = a_hi[0]
+    for q in range(1, m):
+        if a_lo[q] <= cur_b:
+            if a_hi[q] > cur_b:
+                cur_b = a_hi[q]
+        else:
+            lo[k] = cur_a
+            hi[k] = cur_b
+            k += 1
+            cur_a = a_lo[q]
+            cur_b = a_hi[q]
+    lo[k] = cur_a
+    hi[k] = cur_b
+    return k + 1
+
+
+@njit
 def _column_moments(centers, radii, x0, y0, h, nx, ny):
     """Integrals over the union of balls: V, (Sx, Sy, Sz), and second moments.
 
@@ -68,35 +109,18 @@ def _column_moments(centers, radii, x0, y0, h, nx, ny):
         x = x0 + (i + 0.5) * h
         for j in range(ny):
             y = y0 + (j + 0.5) * h
-            m = 0
-            for s in range(n):
-                dx = x - centers[s, 0]
-                dy = y - centers[s, 1]
-                d2 = radii[s] * radii[s] - dx * dx - dy * dy
-                if d2 > 0.0:
-                    half = np.sqrt(d2)
-                    lo[m] = centers[s, 2] - half
-                    hi[m] = centers[s, 2] + half
-                    m += 1
+            m = column_union_intervals(x, y, centers, radii, lo, hi)
             if m == 0:
                 continue
-            order = np.argsort(lo[:m])
             L = 0.0
             Z1 = 0.0
             Z2 = 0.0
-            a = lo[order[0]]
-            b = hi[order[0]]
-            for k in range(1, m + 1):
-                if k < m and lo[order[k]] <= b:
-                    if hi[order[k]] > b:
-                        b = hi[order[k]]
-                    continue
+            for k in range(m):
+                a = lo[k]
+                b = hi[k]
                 L += b - a
                 Z1 += 0.5 * (b * b - a * a)
                 Z2 += (b * b * b - a * a * a) / 3.0
-                if k < m:
-                    a = lo[order[k]]
-                    b = hi[order[k]]
             out[0] += area * L
             out[1] += area * x * L
             out[2] += area * y * L

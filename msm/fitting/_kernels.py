@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import njit
+from ..massprops import column_union_intervals  # one merge of the balls on a column, shared
 
 
 @njit
@@ -145,47 +146,6 @@ def voxel_fractions(start, z, nx, ny, sub, z0, h, nz):
                             zc = z0 + k * h
                             out[i, j, k] += _overlap(za, zb, zc - 0.5 * h, zc + 0.5 * h) * w
     return out
-
-
-@njit
-def column_union_intervals(px, py, centers, radii, lo, hi):
-    """Merged intervals of the union of balls on the column ``(px, py)``.
-
-    ``lo`` and ``hi`` are scratch arrays of length ``n``; returns the number
-    ``m`` of merged intervals, written to ``lo[:m]``, ``hi[:m]``.
-    """
-    n = radii.shape[0]
-    m = 0
-    for s in range(n):
-        dx = px - centers[s, 0]
-        dy = py - centers[s, 1]
-        d2 = radii[s] * radii[s] - dx * dx - dy * dy
-        if d2 > 0.0:
-            half = np.sqrt(d2)
-            lo[m] = centers[s, 2] - half
-            hi[m] = centers[s, 2] + half
-            m += 1
-    if m == 0:
-        return 0
-    order = np.argsort(lo[:m])
-    a_lo = lo[:m][order]
-    a_hi = hi[:m][order]
-    k = 0
-    cur_a = a_lo[0]
-    cur_b = a_hi[0]
-    for q in range(1, m):
-        if a_lo[q] <= cur_b:
-            if a_hi[q] > cur_b:
-                cur_b = a_hi[q]
-        else:
-            lo[k] = cur_a
-            hi[k] = cur_b
-            k += 1
-            cur_a = a_lo[q]
-            cur_b = a_hi[q]
-    lo[k] = cur_a
-    hi[k] = cur_b
-    return k + 1
 
 
 @njit
