@@ -70,7 +70,7 @@ def test_union_distance_grid_matches_numpy():
     assert np.all(got[~near] > 1.0 - 1e-5)
 
 
-def test_column_grid_iou_and_pattern_search_recover_a_sphere():
+def test_column_grid_iou_and_gradient_refinement_recover_a_sphere():
     from msm.fitting.methods import ColumnGrid
 
     R = 0.03
@@ -79,11 +79,61 @@ def test_column_grid_iou_and_pattern_search_recover_a_sphere():
     # a ball of radius r at the centre: IoU = (r / R)^3 (sphere inside sphere)
     assert cg.iou([[0, 0, 0]], [0.8 * R]) == pytest.approx(0.8 ** 3, rel=5e-3)
     assert cg.iou([[0, 0, 0]], [0.8 * R]) == pytest.approx(M.iou_volumes(solid, [[0, 0, 0]], [0.8 * R])[0], rel=2e-3)
-    # from a shrunk, shifted ball the exact-IoU search finds the sphere itself
-    c, r, v = cg.refine([[0.004, -0.003, 0.002]], [0.8 * R], step=0.1, sweeps=200)
+    # from a shrunk, shifted ball the L-BFGS on the exact column IoU finds the sphere itself
+    c, r, v = cg.refine([[0.004, -0.003, 0.002]], [0.8 * R], iters=200)
     assert r[0] == pytest.approx(R, rel=0.01)
     assert np.linalg.norm(c[0]) < 0.01 * R
     assert v > 0.99
+
+
+def test_column_gradient_matches_the_analytic_derivatives_and_finite_differences():
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.sphere(0.03))
+    cg = ColumnGrid(solid, columns=120)
+    args = (cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny)
+    # a lone ball, partly outside the shape: dV/dr is its area 4 pi r^2, dV/dc is zero
+    c = np.array([[0.02, 0.001, -0.002]])
+    r = np.array([0.012])
+    vs, vu, vi, gu, gi = K.column_iou_grad(*args, c, r)
+    assert gu[0, 3] == pytest.approx(4 * np.pi * r[0] ** 2, rel=0.015)
+    assert np.abs(gu[0, :3]).max() < 0.02 * gu[0, 3]
+    # d(V_inside)/dx of a ball crossing the sphere: minus the area of the ball's cap inside, projected
+    # on x, against central differences of the column volumes over a step of several columns
+    rng = np.random.default_rng(3)
+    c = rng.normal(size=(6, 3)) * 0.012
+    r = rng.uniform(0.008, 0.016, 6)
+    _, _, _, gu, gi = K.column_iou_grad(*args, c, r)
+    step = 4 * cg.h
+    for s, d in [(0, 0), (1, 2), (2, 3), (5, 1)]:
+        cp, cm, rp, rm = c.copy(), c.copy(), r.copy(), r.copy()
+        if d < 3:
+            cp[s, d] += step
+            cm[s, d] -= step
+        else:
+            rp[s] += step
+            rm[s] -= step
+        fp = K.column_overlap(*args, cp, rp)
+        fm = K.column_overlap(*args, cm, rm)
+        fd = (fp - fm) / (2 * step)
+        scale = 4 * np.pi * r[s] ** 2
+        assert gu[s, d] == pytest.approx(fd[1], abs=0.06 * scale)
+        assert gi[s, d] == pytest.approx(fd[2], abs=0.06 * scale)
+
+
+def test_one_pass_contributions_match_removing_each_ball():
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.dimpled_apple(subdivisions=4))
+    cg = ColumnGrid(solid, columns=70)
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=(9, 3)) * 0.012
+    r = rng.uniform(0.006, 0.02, 9)
+    c[8], r[8] = c[0], 0.5 * r[0]  # a buried ball adds nothing
+    full = cg.iou(c, r)
+    slow = np.array([full - cg.iou(np.delete(c, k, 0), np.delete(r, k)) for k in range(9)])
+    np.testing.assert_allclose(cg.contributions(c, r), slow, atol=1e-12)
+    assert cg.contributions(c, r)[8] == pytest.approx(0.0, abs=1e-15)
 
 
 def test_medial_axis_start_is_the_spheroid_envelope():

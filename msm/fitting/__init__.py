@@ -160,7 +160,7 @@ def _solid_of(shape):
 class _Fitter:
     """Fits for several n on one grid, caching the greedy order and the fits."""
 
-    def __init__(self, solid, method, target_voxels=160_000):
+    def __init__(self, solid, method, target_voxels=160_000, n_hint=20):
         from .methods import FitGrid
 
         self.solid = solid
@@ -174,7 +174,12 @@ class _Fitter:
         self.cache = {}
         self.target_voxels = int(target_voxels)
         self._coarse = None
-        self._columns = None
+        self._columns_by = {}
+        # the fine refinement: more columns and steps for many balls (balls of a few columns lose accuracy)
+        self.fine_columns = 160 if n_hint <= 30 else 300
+        self.keep_starts = 99
+        self.fine_greedy = True
+        self.fine_iters = 60 if n_hint <= 30 else 200
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -209,12 +214,14 @@ class _Fitter:
             self._coarse = self.grid if nvox < 1.5 * tv else FitGrid(self.solid, target_voxels=tv)
         return self._coarse
 
-    def columns(self):
-        if self._columns is None:
-            from .methods import ColumnGrid
+    def columns(self, fine=False):
+        """Column grids for exact-IoU refinement: coarse (about 100 across) and fine (more for many balls)."""
+        from .methods import ColumnGrid
 
-            self._columns = ColumnGrid(self.solid, columns=140)
-        return self._columns
+        key = "fine" if fine else "coarse"
+        if key not in self._columns_by:
+            self._columns_by[key] = ColumnGrid(self.solid, columns=self.fine_columns if fine else 100)
+        return self._columns_by[key]
 
     def fit(self, n):
         if n in self.cache:
@@ -231,6 +238,8 @@ class _Fitter:
             label = "axial"
         elif m == "optimize":
             c, r = optimize(g, *self.greedy(n), samples=self.samples())
+            cw, rw, _ = self.columns(fine=True).refine(*g.to_world(c, r), iters=self.fine_iters)
+            c, r = g.to_voxels(cw, rw)
             label = "optimize from greedy"
         else:
             c, r, name = self._auto(n)
@@ -242,12 +251,15 @@ class _Fitter:
     def _auto(self, n):
         """Several starts optimised on the coarse grid, moves of the weakest balls, the best refined on the fine grid.
 
-        The plain greedy start is always optimised on the fine grid too, and
-        the better of the two by exact column IoU is kept.
-
         Starts: greedy set cover, inscribed balls on the long axis, Favier's
         axial layout, k-means of the inside, and the fit for
         ``n - 1`` (when known) plus a ball in the largest uncovered region.
+        Each is optimised on the soft loss of the coarse voxel grid (wide,
+        forgiving basins) and scored by the exact column IoU; the balls that
+        add least are moved to the largest uncovered regions while that
+        helps.  The winner and the plain greedy start are then optimised on
+        the fine voxel grid and polished by L-BFGS on the exact column IoU
+        (:meth:`~msm.fitting.methods.ColumnGrid.refine`), and the better kept.
         Returns fine-grid voxel centres, radii and the winning start's name.
         """
         from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
@@ -273,12 +285,17 @@ class _Fitter:
             cp, rp = gc.to_voxels(prev[0], prev[1])
             cp = np.vstack([cp, cp[:1]])
             rp = np.concatenate([rp, [0.0]])
-            c1, r1 = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
-            starts[f"fit for n={n - 1} plus a ball"] = (c1, r1)
+            starts[f"fit for n={n - 1} plus a ball"] = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
+        # the wide stage for every start, the narrow one for the best two
         cands = []
         for name, (c0, r0) in starts.items():
-            c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick)
+            c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[:1])
             cands.append((score(c1, r1), name, c1, r1))
+        cands.sort(key=lambda x: -x[0])
+        cands = cands[:self.keep_starts]
+        for k, (_, name, c0, r0) in enumerate(cands):
+            c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[1:])
+            cands[k] = (score(c1, r1), name, c1, r1)
         cands.sort(key=lambda x: -x[0])
         # move the weakest balls (buried ones add nothing) to the largest uncovered regions
         v, name, c, r = cands[0]
@@ -292,17 +309,38 @@ class _Fitter:
             v, c, r = v1, c1, r1
             if " + moves" not in name:
                 name += " + moves"
-        cands[0] = (v, name, c, r)
-        # the coarse winner and the plain greedy start, each optimised on the fine grid
+        # the coarse winner and the plain greedy start, each optimised on the fine grid, then polished
         fine = [(name, *g.to_voxels(*gc.to_world(c, r)))]
-        fine.append(("greedy", *self.greedy(n)))
+        if self.fine_greedy:
+            fine.append(("greedy", *self.greedy(n)))
+        cols = self.columns(fine=True)
+        wide, narrow = ((1.0, 40),), ((0.3, 50),)
         best = None
-        for name, c0, r0 in fine:
-            c1, r1 = optimize(g, c0, r0, samples=self.samples())
-            v1 = self.iou(c1, r1)
+        for name, c0, r0 in fine:  # the wide stage for both, the narrow stage and the polish for the better
+            c1, r1 = optimize(g, c0, r0, samples=self.samples(), stages=wide)
+            v1 = cols.iou(*g.to_world(c1, r1))
             if best is None or v1 > best[0]:
                 best = (v1, c1, r1, name)
-        return best[1], best[2], best[3]
+        c1, r1 = optimize(g, best[1], best[2], samples=self.samples(), stages=narrow)
+        cw, rw, v1 = cols.refine(*g.to_world(c1, r1), iters=self.fine_iters)
+        name = best[3]
+        # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
+        # refinement cannot bring them back) go to the largest uncovered regions, then refine again
+        for _ in range(3 if n >= 2 else 0):
+            con = cols.contributions(cw, rw)
+            dead = int(np.count_nonzero(con <= 1e-5 * v1))
+            if dead == 0:
+                break
+            c2, r2 = relocate_weakest(g, *g.to_voxels(cw, rw), con, k=min(dead, max(1, n // 4)))
+            cw2, rw2, v2 = cols.refine(*g.to_world(c2, r2), iters=self.fine_iters)
+            if v2 <= v1:
+                break
+            cw, rw, v1 = cw2, rw2, v2
+            if " + revived" not in name:
+                name += " + revived"
+        best = (v1, cw, rw, name)
+        c, r = g.to_voxels(best[1], best[2])
+        return c, r, best[3]
 
 
 def _iou(solid, cw, rw, columns):
@@ -416,7 +454,8 @@ def fit(shape_or_mesh, *, n=None, tol=None, method="auto", metric="iou", density
     solid = _solid_of(shape)
     # finer grids for many spheres: about 100 voxels per sphere volume at least
     n_grid = n if n is not None else min(int(n_max), 40)
-    fitter = _Fitter(solid, method, target_voxels=int(target_voxels * max(1.0, n_grid / 20.0) ** 0.75))
+    fitter = _Fitter(solid, method, target_voxels=int(target_voxels * max(1.0, n_grid / 20.0) ** 0.75),
+                     n_hint=n_grid)
     warn = list(shape.metadata.get("warnings", []))
     notes = []
     met = None

@@ -385,237 +385,230 @@ def min_union_loss(params, pts, target, weight, eps, rmin):
     return loss, grad
 
 
-# ---------------------------------------------------------------- exact-IoU local search
+# ---------------------------------------------------------------- exact-IoU gradient
 @njit
-def _column_lengths(start, z, c, px, py, centers, radii, idx, nidx, lo, hi):
-    """(union length, intersection length) on column ``c`` at ``(px, py)``.
+def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
+    """Column volumes of shape, union and intersection, and the gradients of the last two.
 
-    Only the balls ``idx[:nidx]`` are considered; ``lo``/``hi`` are scratch.
-    """
-    m = 0
-    for q in range(nidx):
-        s = idx[q]
-        dx = px - centers[s, 0]
-        dy = py - centers[s, 1]
-        d2 = radii[s] * radii[s] - dx * dx - dy * dy
-        if d2 > 0.0:
-            half = np.sqrt(d2)
-            a = centers[s, 2] - half
-            b = centers[s, 2] + half
-            # insertion by lower end
-            k = m
-            while k > 0 and lo[k - 1] > a:
-                lo[k] = lo[k - 1]
-                hi[k] = hi[k - 1]
-                k -= 1
-            lo[k] = a
-            hi[k] = b
-            m += 1
-    if m == 0:
-        return 0.0, 0.0
-    # merge in place
-    k = 0
-    for q in range(1, m):
-        if lo[q] <= hi[k]:
-            if hi[q] > hi[k]:
-                hi[k] = hi[q]
-        else:
-            k += 1
-            lo[k] = lo[q]
-            hi[k] = hi[q]
-    m = k + 1
-    lu = 0.0
-    for q in range(m):
-        lu += hi[q] - lo[q]
-    li = 0.0
-    a0 = start[c]
-    npair = (start[c + 1] - a0) // 2
-    for p in range(npair):
-        za = z[a0 + 2 * p]
-        zb = z[a0 + 2 * p + 1]
-        for q in range(m):
-            li += _overlap(za, zb, lo[q], hi[q])
-    return lu, li
+    The volumes are those of :func:`column_overlap` (exact in ``z``, midpoint
+    rule in ``x, y``).  Their derivatives with respect to a ball's centre and
+    radius come from the chord ends the ball owns: on a column at horizontal
+    offset ``(dx, dy)`` from the centre the chord is ``cz -+ w`` with
+    ``w = sqrt(r^2 - dx^2 - dy^2)``, so a union end moves by ``-+(dx, dy)/w``,
+    ``1`` and ``-+r/w`` per unit change of ``(cx, cy), cz, r``; an end counts
+    for the intersection when it lies inside the shape.  Summed over columns
+    this is the surface integral of the shape derivative over the union's
+    exposed surface.  ``1/w`` is capped at the rim (where the quadrature of
+    the integrable ``1/w`` singularity is poor) at its mean over the rim
+    cell, ``sqrt(2 / (r h))``, and the ``0.35 sqrt(h / r)`` part of the
+    rim that the columns miss is restored, so that ``dV/dr`` of a lone ball
+    is ``4 pi r^2`` within about 1% for ``r >= 10 h`` (4% at ``r = 4 h``).
 
+    Balls are binned by footprint first: the cost is the footprint area of
+    the balls, not ``n`` times the columns.
 
-@njit
-def _trial(start, z, x0, y0, h, nx, ny, centers, radii, s, nc0, nc1, nc2, nr, lu, li,
-           idx, lo, hi, cols, new_lu, new_li):
-    """Change in (union, intersection) column sums if ball ``s`` moves to (nc, nr).
-
-    Fills ``cols[:k]``, ``new_lu[:k]``, ``new_li[:k]`` with the affected
-    columns and their new lengths; returns (k, d_union, d_inter) with sums
-    in length units (multiply by ``h**2`` for volumes), or k = -1 when the
-    new ball leaves the column grid.
+    Returns
+    -------
+    vs, vu, vi : float
+        Shape, union and intersection volumes (unit^3).
+    gu, gi : (n, 4) float
+        d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
     n = radii.shape[0]
-    oc0 = centers[s, 0]
-    oc1 = centers[s, 1]
-    oc2 = centers[s, 2]
-    orr = radii[s]
-    bx0 = min(oc0 - orr, nc0 - nr)
-    bx1 = max(oc0 + orr, nc0 + nr)
-    by0 = min(oc1 - orr, nc1 - nr)
-    by1 = max(oc1 + orr, nc1 + nr)
-    i0 = int(np.ceil((bx0 - x0) / h))
-    i1 = int(np.floor((bx1 - x0) / h))
-    j0 = int(np.ceil((by0 - y0) / h))
-    j1 = int(np.floor((by1 - y0) / h))
-    if i0 < 0 or j0 < 0 or i1 >= nx or j1 >= ny:
-        return -1, 0.0, 0.0
-    # balls that can touch the affected box
-    nidx = 0
-    for q in range(n):
-        r = radii[q]
-        if q == s:
-            idx[nidx] = q
-            nidx += 1
-        elif (centers[q, 0] + r >= bx0 and centers[q, 0] - r <= bx1
-              and centers[q, 1] + r >= by0 and centers[q, 1] - r <= by1):
-            idx[nidx] = q
-            nidx += 1
-    centers[s, 0] = nc0
-    centers[s, 1] = nc1
-    centers[s, 2] = nc2
-    radii[s] = nr
-    k = 0
-    du = 0.0
-    di = 0.0
-    or2 = orr * orr
-    nr2 = nr * nr
-    for i in range(i0, i1 + 1):
-        px = x0 + i * h
-        for j in range(j0, j1 + 1):
-            py = y0 + j * h
-            d_o = (px - oc0) ** 2 + (py - oc1) ** 2
-            d_n = (px - nc0) ** 2 + (py - nc1) ** 2
-            if d_o >= or2 and d_n >= nr2:
-                continue
-            c = i * ny + j
-            a, b = _column_lengths(start, z, c, px, py, centers, radii, idx, nidx, lo, hi)
-            cols[k] = c
-            new_lu[k] = a
-            new_li[k] = b
-            du += a - lu[c]
-            di += b - li[c]
-            k += 1
-    centers[s, 0] = oc0
-    centers[s, 1] = oc1
-    centers[s, 2] = oc2
-    radii[s] = orr
-    return k, du, di
-
-
-@njit
-def column_state(start, z, x0, y0, h, nx, ny, centers, radii):
-    """Per-column union and intersection lengths and the shape's total length.
-
-    Returns (lu (nx*ny,), li (nx*ny,), shape length sum).
-    """
-    n = radii.shape[0]
-    lu = np.zeros(nx * ny)
-    li = np.zeros(nx * ny)
-    idx = np.arange(n)
+    ncol = nx * ny
+    cnt = np.zeros(ncol + 1, np.int64)
+    i0s = np.empty(n, np.int64)
+    i1s = np.empty(n, np.int64)
+    j0s = np.empty(n, np.int64)
+    j1s = np.empty(n, np.int64)
+    for s in range(n):
+        r = radii[s]
+        i0s[s] = max(0, int(np.ceil((centers[s, 0] - r - x0) / h)))
+        i1s[s] = min(nx - 1, int(np.floor((centers[s, 0] + r - x0) / h)))
+        j0s[s] = max(0, int(np.ceil((centers[s, 1] - r - y0) / h)))
+        j1s[s] = min(ny - 1, int(np.floor((centers[s, 1] + r - y0) / h)))
+        for i in range(i0s[s], i1s[s] + 1):
+            for j in range(j0s[s], j1s[s] + 1):
+                cnt[i * ny + j + 1] += 1
+    for k in range(ncol):
+        cnt[k + 1] += cnt[k]
+    ball = np.empty(cnt[ncol], np.int64)
+    fill = cnt[:-1].copy()
+    for s in range(n):
+        for i in range(i0s[s], i1s[s] + 1):
+            for j in range(j0s[s], j1s[s] + 1):
+                k = i * ny + j
+                ball[fill[k]] = s
+                fill[k] += 1
     lo = np.empty(max(n, 1))
     hi = np.empty(max(n, 1))
-    ls = 0.0
+    own_lo = np.empty(max(n, 1), np.int64)
+    own_hi = np.empty(max(n, 1), np.int64)
+    gu = np.zeros((n, 4))
+    gi = np.zeros((n, 4))
+    vs = 0.0
+    vu = 0.0
+    vi = 0.0
+    for c in range(ncol):
+        a0 = start[c]
+        for p in range((start[c + 1] - a0) // 2):
+            vs += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
+    for i in range(nx):
+        px = x0 + i * h
+        for j in range(ny):
+            c = i * ny + j
+            if cnt[c + 1] == cnt[c]:
+                continue
+            py = y0 + j * h
+            a0 = start[c]
+            npair = (start[c + 1] - a0) // 2
+            m = 0
+            for q in range(cnt[c], cnt[c + 1]):  # chords, insertion-sorted by lower end
+                s = ball[q]
+                dx = px - centers[s, 0]
+                dy = py - centers[s, 1]
+                d2 = radii[s] * radii[s] - dx * dx - dy * dy
+                if d2 > 0.0:
+                    half = np.sqrt(d2)
+                    a = centers[s, 2] - half
+                    k = m
+                    while k > 0 and lo[k - 1] > a:
+                        lo[k] = lo[k - 1]
+                        hi[k] = hi[k - 1]
+                        own_lo[k] = own_lo[k - 1]
+                        k -= 1
+                    lo[k] = a
+                    hi[k] = centers[s, 2] + half
+                    own_lo[k] = s
+                    m += 1
+            if m == 0:
+                continue
+            for q in range(m):
+                own_hi[q] = own_lo[q]
+            k = 0
+            for q in range(1, m):  # merge, keeping which ball owns each end
+                if lo[q] <= hi[k]:
+                    if hi[q] > hi[k]:
+                        hi[k] = hi[q]
+                        own_hi[k] = own_hi[q]
+                else:
+                    k += 1
+                    lo[k] = lo[q]
+                    hi[k] = hi[q]
+                    own_lo[k] = own_lo[q]
+                    own_hi[k] = own_hi[q]
+            m = k + 1
+            for q in range(m):
+                vu += hi[q] - lo[q]
+                in_lo = False
+                in_hi = False
+                for p in range(npair):
+                    za = z[a0 + 2 * p]
+                    zb = z[a0 + 2 * p + 1]
+                    vi += _overlap(za, zb, lo[q], hi[q])
+                    if za < lo[q] < zb:
+                        in_lo = True
+                    if za < hi[q] < zb:
+                        in_hi = True
+                for e in range(2):
+                    s = own_lo[q] if e == 0 else own_hi[q]
+                    dx = px - centers[s, 0]
+                    dy = py - centers[s, 1]
+                    r = radii[s]
+                    w = np.sqrt(max(r * r - dx * dx - dy * dy, 0.0))
+                    iw = 1.0 / (max(w, np.sqrt(0.5 * r * h)) * (1.0 - 0.35 * np.sqrt(min(h / r, 1.0))))
+                    # d length / d end (-1 low, +1 high) times d end / d(cx, cy, cz, r)
+                    g0 = dx * iw
+                    g1 = dy * iw
+                    g2 = -1.0 if e == 0 else 1.0
+                    g3 = r * iw
+                    gu[s, 0] += g0
+                    gu[s, 1] += g1
+                    gu[s, 2] += g2
+                    gu[s, 3] += g3
+                    if in_lo if e == 0 else in_hi:
+                        gi[s, 0] += g0
+                        gi[s, 1] += g1
+                        gi[s, 2] += g2
+                        gi[s, 3] += g3
+    area = h * h
+    return vs * area, vu * area, vi * area, gu * area, gi * area
+
+
+@njit
+def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
+    """Column volumes and, per ball, the union volume only it covers (and its part inside the shape).
+
+    Removing ball ``s`` takes ``uu[s]`` from the union and ``ui[s]`` from the
+    intersection, so the IoU without it is
+    ``(vi - ui[s]) / (vs + vu - uu[s] - vi + ui[s])``: every ball's
+    contribution in one pass over the columns (a sweep over the chord ends
+    with a cover count; where the count is one, the sum of the covering ids
+    is the sole ball's id).
+
+    Returns
+    -------
+    vs, vu, vi : float;  uu, ui : (n,) float (unit^3)
+    """
+    n = radii.shape[0]
+    ez = np.empty(2 * max(n, 1))
+    eo = np.empty(2 * max(n, 1), np.int64)  # owner + 1 for a lower end, -(owner + 1) for an upper end
+    uu = np.zeros(n)
+    ui = np.zeros(n)
+    vs = 0.0
+    vu = 0.0
+    vi = 0.0
     for i in range(nx):
         px = x0 + i * h
         for j in range(ny):
             py = y0 + j * h
             c = i * ny + j
             a0 = start[c]
-            for p in range((start[c + 1] - a0) // 2):
-                ls += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
-            a, b = _column_lengths(start, z, c, px, py, centers, radii, idx, n, lo, hi)
-            lu[c] = a
-            li[c] = b
-    return lu, li, ls
-
-
-@njit
-def iou_pattern_search(start, z, x0, y0, h, nx, ny, centers, radii, step, step_min, max_sweeps, rmin,
-                       active):
-    """Coordinate pattern search on centres and radii maximising the exact column IoU.
-
-    Each active ball in turn tries ``+-step`` on x, y, z and r (and repeats a
-    successful move while it keeps improving); a ball's step halves after a
-    sweep without improvement, and the search ends when every step is below
-    ``step_min`` or after ``max_sweeps`` sweeps.  IoU is ``V_i / (V_s + V_u
-    - V_i)`` with column volumes exact in z (see :func:`column_overlap`).
-
-    Parameters
-    ----------
-    centers : (n, 3) float, modified in place
-    radii : (n,) float, modified in place
-    step : (n,) float, initial step per ball, modified
-    active : (n,) bool, which balls may move
-
-    Returns
-    -------
-    iou : float, final column IoU;  evaluations : int
-    """
-    n = radii.shape[0]
-    lu, li, ls = column_state(start, z, x0, y0, h, nx, ny, centers, radii)
-    vu = lu.sum()
-    vi = li.sum()
-    idx = np.empty(max(n, 1), np.int64)
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    cap = nx * ny
-    cols = np.empty(cap, np.int64)
-    nlu = np.empty(cap)
-    nli = np.empty(cap)
-    evals = 0
-    iou = vi / (ls + vu - vi)
-    for sweep in range(max_sweeps):
-        any_big = False
-        for s in range(n):
-            if not active[s] or step[s] < step_min:
-                continue
-            any_big = True
-            moved = False
-            for d in range(8):
-                ax = d // 2
-                sg = 1.0 if d % 2 == 0 else -1.0
-                for rep in range(4):
-                    nc = centers[s].copy()
-                    nr = radii[s]
-                    if ax < 3:
-                        nc[ax] += sg * step[s]
-                    else:
-                        nr += sg * step[s]
-                        if nr < rmin:
-                            break
-                    k, du, di = _trial(start, z, x0, y0, h, nx, ny, centers, radii, s, nc[0], nc[1], nc[2],
-                                       nr, lu, li, idx, lo, hi, cols, nlu, nli)
-                    evals += 1
-                    if k < 0:
-                        break
-                    v = (vi + di) / (ls + vu + du - vi - di)
-                    if v > iou + 1e-12:
-                        iou = v
-                        vu += du
-                        vi += di
-                        for q in range(k):
-                            lu[cols[q]] = nlu[q]
-                            li[cols[q]] = nli[q]
-                        centers[s, 0] = nc[0]
-                        centers[s, 1] = nc[1]
-                        centers[s, 2] = nc[2]
-                        radii[s] = nr
-                        moved = True
-                    else:
-                        break
-            if not moved:
-                step[s] *= 0.5
-        if not any_big:
-            break
-    # recompute from scratch (removes drift of the running sums)
-    lu, li, ls = column_state(start, z, x0, y0, h, nx, ny, centers, radii)
-    vu = lu.sum()
-    vi = li.sum()
-    return vi / (ls + vu - vi), evals
+            npair = (start[c + 1] - a0) // 2
+            for p in range(npair):
+                vs += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
+            m = 0
+            for s in range(n):
+                dx = px - centers[s, 0]
+                dy = py - centers[s, 1]
+                d2 = radii[s] * radii[s] - dx * dx - dy * dy
+                if d2 > 0.0:
+                    half = np.sqrt(d2)
+                    for e in range(2):
+                        zz = centers[s, 2] - half if e == 0 else centers[s, 2] + half
+                        k = m
+                        while k > 0 and ez[k - 1] > zz:
+                            ez[k] = ez[k - 1]
+                            eo[k] = eo[k - 1]
+                            k -= 1
+                        ez[k] = zz
+                        eo[k] = s + 1 if e == 0 else -(s + 1)
+                        m += 1
+            count = 0
+            ids = 0
+            for q in range(m - 1):
+                if eo[q] > 0:
+                    count += 1
+                    ids += eo[q] - 1
+                else:
+                    count -= 1
+                    ids -= -eo[q] - 1
+                if count == 0:
+                    continue
+                za = ez[q]
+                zb = ez[q + 1]
+                if zb <= za:
+                    continue
+                inside = 0.0
+                for p in range(npair):
+                    inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+                vu += zb - za
+                vi += inside
+                if count == 1:
+                    uu[ids] += zb - za
+                    ui[ids] += inside
+    area = h * h
+    return vs * area, vu * area, vi * area, uu * area, ui * area
 
 
 @njit

@@ -169,7 +169,7 @@ def axial_medial(grid: FitGrid, n: int, axis=None):
     For a solid of revolution the balls centred on the axis and touching the
     surface have the solid as their envelope, so these balls converge on it
     as ``n`` grows (unlike cross-section radii).  The radius at an axis
-    point is its exact distance to the mesh; the end
+    point is its distance to the mesh (:meth:`~msm.fitting.solid.Solid.depth`); the end
     centres are the innermost axis points whose balls reach farthest towards
     each tip (``t - r`` least, ``t + r`` greatest, within half a voxel).
 
@@ -188,20 +188,18 @@ def axial_medial(grid: FitGrid, n: int, axis=None):
     com_v = (solid.com - grid.origin) / grid.pitch
     pts = np.argwhere(grid.inside).astype(float)
     t = (pts - com_v) @ a
-    import trimesh
-
     ts = np.arange(t.min(), t.max() + 0.25, 0.25)
     P = com_v + ts[:, None] * a
     ok = ndimage.map_coordinates(grid.sd, P.T, order=1, mode="nearest") < -0.5
     if ok.sum() < 1:
         return axial(grid, n)
     ts = ts[ok]
-    # exact distance to the surface (the voxel distance transform is too coarse near the tips)
-    _, dist, _ = trimesh.proximity.closest_point(solid.mesh, grid.origin + (com_v + ts[:, None] * a) * grid.pitch)
+    # distance to the mesh (the voxel distance transform is too coarse near the tips)
+    dist = solid.depth(grid.origin + (com_v + ts[:, None] * a) * grid.pitch)
     rad = dist / grid.pitch
     # innermost points whose balls reach as far as any towards each tip (beyond them t + r is flat)
     lo, hi = ts - rad, ts + rad
-    tol = 0.005 * float(hi.max() - lo.min())  # facets of the mesh make the flat part wobble
+    tol = 0.001 * float(hi.max() - lo.min())  # the flat part wobbles with the facets
     t0 = ts[lo <= lo.min() + tol].max()
     t1 = ts[hi >= hi.max() - tol].min()
     if t1 < t0:
@@ -369,32 +367,83 @@ class ColumnGrid:
         return float(vi / (vs + vu - vi))
 
     def contributions(self, centers, radii):
-        """IoU lost when each ball alone is removed ((n,) float)."""
+        """IoU lost when each ball alone is removed ((n,) float; one pass, see :func:`~msm.fitting._kernels.column_unique`)."""
         c = np.ascontiguousarray(centers, float).reshape(-1, 3)
         r = np.ascontiguousarray(radii, float).reshape(-1)
-        full = self.iou(c, r)
-        out = np.empty(len(r))
-        for s in range(len(r)):
-            keep = np.arange(len(r)) != s
-            out[s] = full - self.iou(c[keep], r[keep])
-        return out
+        if not self.fits(c, r):  # balls off the grid: one IoU per ball on the solid's own columns
+            full = self.iou(c, r)
+            return np.array([full - self.iou(np.delete(c, s, 0), np.delete(r, s)) for s in range(len(r))])
+        vs, vu, vi, uu, ui = K.column_unique(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny, c, r)
+        return vi / (vs + vu - vi) - (vi - ui) / (vs + vu - uu - vi + ui)
 
-    def refine(self, centers, radii, *, step=0.08, step_min=None, sweeps=40, rmin=None, active=None):
-        """Pattern search on the exact column IoU (see :func:`~msm.fitting._kernels.iou_pattern_search`).
+    def value_and_grad(self, x, n):
+        """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)``."""
+        c = x[: 3 * n].reshape(n, 3)
+        vs, vu, vi, gu, gi = K.column_iou_grad(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny,
+                                               np.ascontiguousarray(c), np.ascontiguousarray(x[3 * n:]))
+        d = vs + vu - vi
+        g = (gi * (vs + vu) - vi * gu) / (d * d)  # d(vi / d)
+        return -vi / d, -np.concatenate([g[:, :3].reshape(-1), g[:, 3]])
 
-        ``step`` is the initial move as a fraction of each ball's radius;
-        ``step_min`` (default a fifth of the column spacing) ends the search.
+    def refine(self, centers, radii, *, iters=150, memory=12, rmin=None, ftol=1e-7):
+        """Maximise the exact column IoU by L-BFGS (see :func:`~msm.fitting._kernels.column_iou_grad`).
+
+        The column IoU is piecewise smooth (it has kinks where a column enters
+        a ball), so the steps are found by backtracking on the function value
+        (Armijo) rather than a Wolfe line search, and the curvature memory is
+        dropped when a step fails.  Stops after ``iters`` steps, or when five
+        steps in a row gain less than ``ftol`` (relative).
 
         Returns centres (n, 3), radii (n,) and the column IoU; the input is not modified.
         """
         c = np.array(centers, float).reshape(-1, 3)
         r = np.array(radii, float).reshape(-1)
-        if not self.fits(c, r):
-            return c, r, self.iou(c, r)
-        st = np.maximum(step * r, self.h)
-        act = np.ones(len(r), bool) if active is None else np.asarray(active, bool)
-        smin = 0.2 * self.h if step_min is None else float(step_min)
+        n = len(r)
         rmin = 0.5 * self.h if rmin is None else float(rmin)
-        v, _ = K.iou_pattern_search(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny,
-                                    c, r, st, smin, int(sweeps), rmin, act)
-        return c, r, float(v)
+        x = np.concatenate([c.reshape(-1), np.maximum(r, rmin)])
+        if not self.fits(x[: 3 * n].reshape(n, 3), x[3 * n:]):
+            return c, r, self.iou(c, r)
+        f, g = self.value_and_grad(x, n)
+        S, Y = [], []
+        step0 = 0.05 * float(np.mean(r))
+        stall = 0
+        for _ in range(int(iters)):
+            q = g.copy()  # L-BFGS two-loop recursion
+            alpha = []
+            for s, y in zip(reversed(S), reversed(Y)):
+                a = (s @ q) / (y @ s)
+                alpha.append(a)
+                q -= a * y
+            q *= (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1]) if S else step0 / (np.abs(g).max() + 1e-300)
+            for (s, y), a in zip(zip(S, Y), reversed(alpha)):
+                q += (a - (y @ q) / (y @ s)) * s
+            d = -q
+            if g @ d >= 0.0:
+                S, Y = [], []
+                d = -g * step0 / (np.abs(g).max() + 1e-300)
+            t = 1.0
+            for _ in range(12):
+                xn = x + t * d
+                xn[3 * n:] = np.maximum(xn[3 * n:], rmin)
+                if self.fits(xn[: 3 * n].reshape(n, 3), xn[3 * n:]):
+                    fn, gn = self.value_and_grad(xn, n)
+                    if fn <= f + 1e-4 * t * (g @ d):
+                        break
+                t *= 0.3
+            else:
+                if not S:
+                    break
+                S, Y = [], []
+                continue
+            s, y = xn - x, gn - g
+            if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
+                S.append(s)
+                Y.append(y)
+                if len(S) > memory:
+                    S.pop(0)
+                    Y.pop(0)
+            stall = stall + 1 if f - fn < ftol * abs(f) else 0
+            x, f, g = xn, fn, gn
+            if stall >= 5:
+                break
+        return x[: 3 * n].reshape(n, 3), x[3 * n:], -float(f)

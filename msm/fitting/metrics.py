@@ -45,6 +45,25 @@ def union_surface_samples(centers, radii, count=20_000):
     return np.concatenate(pts) if pts else np.zeros((0, 3))
 
 
+def _exit_distance(points, dirs, centers, radii):
+    """Distance along ``dirs`` (unit) from points inside a union of balls to where the ray leaves it ((m,) float)."""
+    rel = points[:, None, :] - centers[None]                 # (m, n, 3)
+    b = np.einsum("mnk,mk->mn", rel, dirs)
+    disc = b * b - (np.einsum("mnk,mnk->mn", rel, rel) - radii[None] ** 2)
+    hit = disc > 0
+    sq = np.sqrt(np.where(hit, disc, 0.0))
+    t0 = np.where(hit, -b - sq, np.inf)
+    t1 = np.where(hit, -b + sq, -np.inf)
+    t = np.zeros(len(points))
+    for _ in range(len(radii)):  # follow overlapping chords until none reaches further
+        cover = (t0 <= t[:, None]) & (t1 > t[:, None])
+        nt = np.where(cover, t1, t[:, None]).max(axis=1)
+        if np.all(nt <= t):
+            break
+        t = nt
+    return t
+
+
 def surface_distances(solid, centers, radii, count=8000, seed=0):
     """Mean (symmetric) and Hausdorff surface distance, in the shape's unit."""
     import trimesh
@@ -52,13 +71,19 @@ def surface_distances(solid, centers, radii, count=8000, seed=0):
 
     c = np.asarray(centers, float).reshape(-1, 3)
     r = np.asarray(radii, float).reshape(-1)
-    ps, _ = trimesh.sample.sample_surface(solid.mesh, count, seed=seed)
+    ps, face = trimesh.sample.sample_surface(solid.mesh, count, seed=seed)
     us = union_surface_samples(c, r, count=max(4 * count, 20_000))
     d = (np.linalg.norm(ps[:, None, :] - c[None], axis=2) - r[None]).min(axis=1)
     inside = d < 0
     d_su = np.abs(d)
     if inside.any() and len(us):
-        d_su[inside] = cKDTree(us).query(ps[inside])[0]
+        # inside the union: the nearest outer-surface sample, or the way out along the surface
+        # normal, whichever is shorter (both bound the distance from above; with many balls the
+        # exposed bands are thin and sparsely sampled, the normal ray is then the tighter)
+        p_in = ps[inside]
+        n_in = solid.mesh.face_normals[face[inside]]
+        exit_ = np.minimum(_exit_distance(p_in, n_in, c, r), _exit_distance(p_in, -n_in, c, r))
+        d_su[inside] = np.minimum(cKDTree(us).query(p_in)[0], exit_)
     rng = np.random.default_rng(seed)
     sub = us if len(us) <= count else us[rng.choice(len(us), count, replace=False)]
     _, d_us, _ = trimesh.proximity.closest_point(solid.mesh, sub)
