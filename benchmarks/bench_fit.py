@@ -2,8 +2,11 @@
 
 Run ``python benchmarks/bench_fit.py [--quick]``.  Prints one table with the
 best peer tool's IoU at the same N beside ours (peers: CLUMP, MSS, MorphIt,
-from the issue and ``shared/benchmarks/fitting-peers.md``).  Times are fit
-times (metrics excluded) on this machine, one run each: noisy when shared.
+from the issue and ``shared/benchmarks/fitting-peers.md``), then the issue's
+targets, each met or missed.  ``IoU`` is the report's (exact in z);
+``vox IoU`` counts 6 million voxel centres, the way the peer figures were
+measured.  Times are fit times (mesh loading included, metrics excluded) on
+this machine, one run each: noisy when shared.
 """
 from __future__ import annotations
 
@@ -14,7 +17,8 @@ import sys
 import time
 
 import msm
-from msm.fitting import shapes
+from msm.fitting import _as_shape, _solid_of, shapes
+from msm.fitting.metrics import voxel_iou
 
 PEERS = {  # best IoU of CLUMP / MSS / MorphIt at N (issue 3 and fitting-peers.md)
     "prolate": {5: 0.975, 10: 0.992, 20: 0.998, 50: 1.000, 100: 1.000},
@@ -46,19 +50,54 @@ def main(argv=None):
         keep = set(a.only.split(","))
         jobs = [j for j in jobs if j[0] in keep]
     msm.fit(shapes.by_name("sphere"), n=1, units="m")  # compile the kernels first
-    hdr = (f"{'shape':<20} {'N':>4} {'IoU':>7} {'peer':>6} {'V/V0':>6} {'mean mm':>8} {'Haus mm':>8} "
-           f"{'I err %':>8} {'fit s':>6}  method")
+    hdr = (f"{'shape':<20} {'N':>4} {'IoU':>7} {'vox IoU':>7} {'peer':>6} {'V/V0':>6} {'mean mm':>8} "
+           f"{'Haus mm':>8} {'I err %':>8} {'fit s':>6}  method")
     print(hdr)
     print("-" * len(hdr))
+    rows = {}
     for nm, make, ns in jobs:
         src = make()
         for n in ns:
             model, r = msm.fit(src, n=n, units="m")
+            solid = _solid_of(_as_shape(src, units="m"))
+            c = model.centers @ model.frame_rotation.T + model.frame_offset
+            vox = voxel_iou(solid, c, model.radii)
+            rows[nm, n] = (r.iou, r.seconds)
             peer = PEERS.get(nm, {}).get(n)
             ps = f"{peer:.3f}" if peer is not None else "  -  "
-            print(f"{nm:<20} {r.n:>4} {r.iou:>7.4f} {ps:>6} {r.volume_ratio:>6.3f} {r.mean_surface_distance_mm:>8.3f} "
-                  f"{r.hausdorff_mm:>8.2f} {r.inertia_error_pct:>8.2f} {r.seconds:>6.2f}  {r.method}", flush=True)
+            print(f"{nm:<20} {r.n:>4} {r.iou:>7.4f} {vox:>7.4f} {ps:>6} {r.volume_ratio:>6.3f} "
+                  f"{r.mean_surface_distance_mm:>8.3f} {r.hausdorff_mm:>8.2f} {r.inertia_error_pct:>8.2f} "
+                  f"{r.seconds:>6.2f}  {r.method}", flush=True)
+    print()
+    for line in targets(rows):
+        print(line)
     return 0
+
+
+def targets(rows):
+    """The issue's targets against the measured rows ({(shape, n): (iou, seconds)})."""
+    out = []
+
+    def check(label, ok):
+        out.append(f"{'met   ' if ok else 'MISSED'}  {label}")
+
+    behind = [f"{nm} N={n} {v:.4f} < {PEERS[nm][n]:.3f}" for (nm, n), (v, _) in rows.items()
+              if n in PEERS.get(nm, {}) and round(v, 3) < PEERS[nm][n]]
+    check("at every N at least the best peer (to the peers' 3 decimals)"
+          + (": " + "; ".join(behind) if behind else ""), not behind)
+    for nm, n, goal in (("oblate", 10, 0.97), ("apple", 10, 0.97), ("banana", 20, 0.96), ("banana", 100, 0.99)):
+        if (nm, n) in rows:
+            check(f"{nm} N={n}: {rows[nm, n][0]:.4f} >= {goal}", rows[nm, n][0] >= goal)
+    scans = sorted({nm for nm, _ in rows if nm.startswith("ycb_") and "banana" not in nm})
+    for nm in scans:
+        best = max((v for (m, n), (v, _) in rows.items() if m == nm and n <= 10), default=float("nan"))
+        check(f"{nm}: best IoU with at most 10 spheres {best:.4f} >= 0.95", best >= 0.95)
+    slow = [(nm, n, s) for (nm, n), (_, s) in rows.items() if nm.startswith("ycb_") and n <= 20]
+    if slow:
+        worst = max(slow, key=lambda t: t[2])
+        check(f"fit time at N <= 20 on the 16k-face scans: worst {worst[2]:.2f} s ({worst[0]} N={worst[1]}) <= 2 s",
+              worst[2] <= 2.0)
+    return out
 
 
 if __name__ == "__main__":

@@ -177,6 +177,26 @@ def test_metrics_two_disjoint_spheres():
     assert mean > 0.01
 
 
+def test_voxel_iou_counts_voxel_centres_like_the_peer_figures():
+    R = 0.03
+    solid = Solid(shapes.sphere(R))
+    for f in (0.6, 0.9):  # a ball inside the sphere: IoU = f^3
+        assert M.voxel_iou(solid, [[0, 0, 0]], [f * R], voxels=2_000_000) == pytest.approx(f ** 3, rel=2e-3)
+    assert M.voxel_iou(solid, [[0.07, 0, 0]], [R], voxels=500_000) == 0.0
+
+
+def test_surface_distances_of_many_thin_bands():
+    # 40 balls on the axis of a prolate spheroid whose envelope is the spheroid: the union's outer
+    # surface is 40 thin bands, the true deviation micrometres (scallops and facets)
+    a, b = 0.045, 0.030
+    solid = Solid(shapes.spheroid(a, b, b, subdivisions=5))
+    x = np.linspace(-(a * a - b * b) / a, (a * a - b * b) / a, 40)
+    r = b * np.sqrt(1 - x ** 2 / (a * a - b * b))
+    c = np.c_[x, np.zeros_like(x), np.zeros_like(x)]
+    mean, haus = M.surface_distances(solid, c, r, count=3000)
+    assert mean < 2e-5 and haus < 1e-4  # metres: 0.02 mm mean, 0.1 mm worst
+
+
 # ------------------------------------------------------------------ methods
 def test_sphere_gives_one_sphere():
     R = 0.035
@@ -185,6 +205,18 @@ def test_sphere_gives_one_sphere():
     assert model.radii[0] == pytest.approx(R, rel=5e-3)
     assert np.linalg.norm(model.centers[0]) < 1e-3 * R
     assert rep.iou > 0.99
+
+
+def test_balls_that_add_nothing_are_parked_deep_inside():
+    # a sphere needs one ball; with n = 3 the two spare ones must not sit just under the surface,
+    # where they would touch the ground during an impact and double the contact stiffness
+    R = 0.035
+    model, rep = msm.fit(shapes.sphere(R, subdivisions=4), n=3, units="m")
+    reach = np.linalg.norm(model.centers, axis=1) + model.radii
+    big = int(np.argmax(model.radii))
+    assert model.radii[big] == pytest.approx(R, rel=5e-3)
+    assert np.all(np.delete(reach, big) <= 0.55 * R)
+    assert "parked" in rep.method
 
 
 def test_union_of_two_spheres_is_recovered_exactly():

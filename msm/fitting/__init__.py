@@ -18,12 +18,13 @@
 Methods: ``"axial"`` (Favier et al. 1999), ``"greedy"`` (inscribed balls of
 the distance transform, greedy set cover of the volume; Li, Xu & Meng 2015),
 ``"optimize"`` (L-BFGS-B on a soft symmetric-difference loss, from the
-greedy balls) and ``"auto"`` (several starts -- greedy, inscribed balls on
-the medial axis, Favier's axial layout, k-means of the inside, the ``n - 1``
+greedy balls, then L-BFGS on the exact column IoU with its analytic
+gradient) and ``"auto"`` (several starts -- greedy, inscribed balls on the
+medial axis, Favier's axial layout, k-means of the inside, the ``n - 1``
 fit plus a ball when known -- optimised on a coarse grid, the balls that add
-least moved to the largest uncovered regions, then the winner and the greedy
-start optimised on the fine grid and the better by exact column IoU kept;
-the report says which start won).
+least moved to the largest uncovered regions, the winner optimised on the
+fine grid and finished on the exact column IoU, buried balls revived; the
+report says which start won; see ``_Fitter._auto``).
 
 Mass properties come from the *shape* (its exact polyhedral mass, centre of
 mass and inertia at ``density``) unless ``mass_from="spheres"``.  With
@@ -176,10 +177,10 @@ class _Fitter:
         self._coarse = None
         self._columns_by = {}
         # the fine refinement: more columns and steps for many balls (balls of a few columns lose accuracy)
-        self.fine_columns = 160 if n_hint <= 30 else 300
+        self.fine_columns = 160 if n_hint <= 30 else 220
         self.keep_starts = 99
         self.fine_greedy = True
-        self.fine_iters = 60 if n_hint <= 30 else 200
+        self.fine_iters = 60 if n_hint <= 30 else 100
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -245,21 +246,30 @@ class _Fitter:
             c, r, name = self._auto(n)
             label = f"auto: optimize from {name}"
         cw, rw = g.to_world(c, r)
+        cw, rw, parked = _park_buried(self.columns(fine=True), cw, rw)
+        if parked:
+            label += f"; {parked} buried ball{'s' if parked > 1 else ''} parked"
         self.cache[n] = (cw, rw, label)
         return self.cache[n]
 
     def _auto(self, n):
-        """Several starts optimised on the coarse grid, moves of the weakest balls, the best refined on the fine grid.
+        """Several starts, the best optimised on the voxel grids, then finished on the exact column IoU.
 
         Starts: greedy set cover, inscribed balls on the long axis, Favier's
-        axial layout, k-means of the inside, and the fit for
-        ``n - 1`` (when known) plus a ball in the largest uncovered region.
-        Each is optimised on the soft loss of the coarse voxel grid (wide,
-        forgiving basins) and scored by the exact column IoU; the balls that
-        add least are moved to the largest uncovered regions while that
-        helps.  The winner and the plain greedy start are then optimised on
-        the fine voxel grid and polished by L-BFGS on the exact column IoU
-        (:meth:`~msm.fitting.methods.ColumnGrid.refine`), and the better kept.
+        axial layout, k-means of the inside, and the fit for ``n - 1`` (when
+        known) plus a ball in the largest uncovered region.  Each gets the
+        wide stage of the soft loss on the coarse voxel grid (forgiving
+        basins), the best two the narrow stage; all are scored by the exact
+        column IoU.  The balls that add least are moved to the largest
+        uncovered regions while that helps.  The winner and the plain greedy
+        start get the wide stage on the fine voxel grid, the better the
+        narrow stage, and then L-BFGS on the exact column IoU
+        (:meth:`~msm.fitting.methods.ColumnGrid.refine`); the best start as
+        placed (an exact layout, such as the medial balls of a spheroid, can
+        be finer than the voxels resolve) is refined the same way and kept
+        if better.  Finally balls that add nothing (buried, or shrunk to
+        nothing, where the gradient is zero) are moved to the largest
+        uncovered regions and the fit refined again, while that helps.
         Returns fine-grid voxel centres, radii and the winning start's name.
         """
         from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
@@ -287,6 +297,9 @@ class _Fitter:
             rp = np.concatenate([rp, [0.0]])
             starts[f"fit for n={n - 1} plus a ball"] = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
         # the wide stage for every start, the narrow one for the best two
+        # the best start as it is (an exact layout such as the medial balls of a spheroid can be
+        # better than the voxel grids resolve), polished at the end beside the optimised winner
+        raw = max(((score(c0, r0), name, c0, r0) for name, (c0, r0) in starts.items()), key=lambda x: x[0])
         cands = []
         for name, (c0, r0) in starts.items():
             c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[:1])
@@ -324,9 +337,12 @@ class _Fitter:
         c1, r1 = optimize(g, best[1], best[2], samples=self.samples(), stages=narrow)
         cw, rw, v1 = cols.refine(*g.to_world(c1, r1), iters=self.fine_iters)
         name = best[3]
+        cw2, rw2, v2 = cols.refine(*gc.to_world(raw[2], raw[3]), iters=self.fine_iters)
+        if v2 > v1:
+            cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
         # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
         # refinement cannot bring them back) go to the largest uncovered regions, then refine again
-        for _ in range(3 if n >= 2 else 0):
+        for _ in range(2 if n >= 2 else 0):
             con = cols.contributions(cw, rw)
             dead = int(np.count_nonzero(con <= 1e-5 * v1))
             if dead == 0:
@@ -341,6 +357,34 @@ class _Fitter:
         best = (v1, cw, rw, name)
         c, r = g.to_voxels(best[1], best[2])
         return c, r, best[3]
+
+
+def _park_buried(cols, cw, rw):
+    """Move balls that add nothing to the centre of the ball reaching deepest around them, at half its radius.
+
+    A ball inside the union adds no volume, but one just under the surface
+    still touches what the body hits once the contact overlap exceeds its
+    depth, doubling the contact stiffness (a multi-sphere artefact).  Parked
+    deep inside, it cannot touch anything.  Returns centres, radii and the
+    number parked.
+    """
+    cw = np.array(cw, float)
+    rw = np.array(rw, float)
+    parked = np.zeros(len(rw), bool)
+    while len(rw) > 1:
+        con = cols.contributions(cw, rw)  # again after each move: two coincident balls bury each other
+        todo = np.flatnonzero((con <= 1e-5) & ~parked)  # less than 1e-5 of IoU: nothing
+        if len(todo) == 0:
+            break
+        s = todo[0]
+        others = np.flatnonzero(np.arange(len(rw)) != s)
+        # the ball reaching deepest around it (inside that one, half its radius adds nothing either)
+        j = others[int(np.argmax(rw[others] - np.linalg.norm(cw[others] - cw[s], axis=1)))]
+        cw[s] = cw[j]
+        rw[s] = 0.5 * rw[j]
+        parked[s] = True
+    parked = int(parked.sum())
+    return cw, rw, parked
 
 
 def _iou(solid, cw, rw, columns):

@@ -191,6 +191,50 @@ def column_overlap(start, z, x0, y0, h, nx, ny, centers, radii):
 
 
 @njit
+def _points_in(a, b, z0, h):
+    """Number of grid heights ``z0 + k h`` in ``[a, b)``."""
+    if b <= a:
+        return 0
+    return max(0, int(np.ceil((b - z0) / h)) - int(np.ceil((a - z0) / h)))
+
+
+@njit
+def column_voxel_counts(start, z, x0, y0, h, nx, ny, z0, centers, radii):
+    """Voxel-centre counts of shape, union of balls and both, on a cubic grid of spacing ``h``.
+
+    The voxel centres are ``(x0 + i h, y0 + j h, z0 + k h)``; a centre is in
+    the shape by ray parity on its column and in the union if it is in a
+    ball.  This is how voxel IoU figures of other tools are measured
+    (inside tests at voxel centres), done per column with intervals.
+
+    Returns (3,) int64: shape, union, intersection counts.
+    """
+    n = radii.shape[0]
+    lo = np.empty(max(n, 1))
+    hi = np.empty(max(n, 1))
+    cs = 0
+    cu = 0
+    ci = 0
+    for i in range(nx):
+        px = x0 + i * h
+        for j in range(ny):
+            py = y0 + j * h
+            c = i * ny + j
+            a = start[c]
+            npair = (start[c + 1] - a) // 2
+            for p in range(npair):
+                cs += _points_in(z[a + 2 * p], z[a + 2 * p + 1], z0, h)
+            m = column_union_intervals(px, py, centers, radii, lo, hi)
+            for q in range(m):
+                cu += _points_in(lo[q], hi[q], z0, h)
+                for p in range(npair):
+                    za = max(z[a + 2 * p], lo[q])
+                    zb = min(z[a + 2 * p + 1], hi[q])
+                    ci += _points_in(za, zb, z0, h)
+    return np.array([cs, cu, ci])
+
+
+@njit
 def soft_union_loss(params, pts, target, weight, eps, rmin):
     """Soft symmetric-difference loss of a union of balls against a target.
 

@@ -240,16 +240,24 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
     order = np.argsort(contributions)[:k]
     keep = np.ones(len(r), bool)
     keep[order] = False
+    d = K.union_distance_grid(*grid.dims, np.ascontiguousarray(c[keep]), np.ascontiguousarray(r[keep]))
+    unc = grid.inside & (d > 0)
+    if not unc.any():
+        return c, r
+    # the distance to the uncovered region's outside after adding a ball B is min(dt, dist(., B)):
+    # one transform, then a local update per placed ball
+    dt = ndimage.distance_transform_edt(unc)
     for s in order:
-        d = K.union_distance_grid(*grid.dims, np.ascontiguousarray(c[keep]), np.ascontiguousarray(r[keep]))
-        unc = grid.inside & (d > 0)
-        if not unc.any():
-            break
-        dt = ndimage.distance_transform_edt(unc)
         p = np.unravel_index(int(np.argmax(dt)), grid.dims)
+        if dt[p] <= 0:
+            break
         c[s] = np.array(p, float)
         r[s] = max(float(dt[p]), 1.0)
-        keep[s] = True
+        reach = int(np.ceil(r[s] + dt.max())) + 1
+        box = tuple(slice(max(0, p[a] - reach), min(grid.dims[a], p[a] + reach + 1)) for a in range(3))
+        ii = np.ogrid[box]
+        dist = np.sqrt((ii[0] - p[0]) ** 2 + (ii[1] - p[1]) ** 2 + (ii[2] - p[2]) ** 2) - r[s]
+        np.minimum(dt[box], np.maximum(dist, 0.0), out=dt[box])
     return c, r
 
 

@@ -24,6 +24,28 @@ def iou_volumes(solid, centers, radii, columns=400):
     return vi / (vs + vu - vi), vu / vs, vs, vu, vi
 
 
+def voxel_iou(solid, centers, radii, voxels=6_000_000):
+    """IoU counted on about ``voxels`` voxel centres in the box of shape and union.
+
+    The measure other tools' figures use (inside tests at voxel centres);
+    it cannot resolve gaps much below the voxel size, so near-exact fits
+    read higher than by :func:`iou_volumes`.
+    """
+    from .solid import _JX, _JY
+    from . import _kernels as K
+
+    c = np.ascontiguousarray(centers, float).reshape(-1, 3)
+    r = np.ascontiguousarray(radii, float).reshape(-1)
+    lo = np.minimum(solid.bounds[0], (c - r[:, None]).min(axis=0))
+    hi = np.maximum(solid.bounds[1], (c + r[:, None]).max(axis=0))
+    h = float(np.prod(hi - lo) / voxels) ** (1.0 / 3.0)
+    nx, ny = (int(np.ceil((hi[k] - lo[k]) / h)) + 1 for k in range(2))
+    x0, y0, z0 = lo[0] + (0.5 + _JX) * h, lo[1] + (0.5 + _JY) * h, lo[2] + 0.5 * h
+    start, z = K.column_hits(solid.tris, x0, y0, h, nx, ny)
+    cs, cu, ci = K.column_voxel_counts(start, z, x0, y0, h, nx, ny, z0, c, r)
+    return float(ci / (cs + cu - ci))
+
+
 def _fibonacci(k):
     i = np.arange(k) + 0.5
     phi = np.arccos(1 - 2 * i / k)

@@ -76,11 +76,17 @@ def bent_banana(radius=0.010, centre_radius=0.060, angle_deg=120.0, pitch=0.0005
 
 
 def by_name(name):
-    """One of "sphere", "prolate", "oblate", "apple", "banana", "capsule"."""
+    """One of "sphere", "prolate", "oblate", "apple", "banana", "capsule".
+
+    The spheroids and the apple are icospheres of 81,920 faces: their facets
+    lie inside the analytic surface by a few micrometres, which costs a
+    union of balls about 1e-4 of IoU (5e-4 at 20,480 faces), so IoU near 1
+    measures the fit, not the mesh.
+    """
     return {
         "sphere": lambda: sphere(),
-        "prolate": lambda: spheroid(0.045, 0.030, 0.030),
-        "oblate": lambda: spheroid(0.035, 0.035, 0.025),
+        "prolate": lambda: spheroid(0.045, 0.030, 0.030, subdivisions=6),
+        "oblate": lambda: spheroid(0.035, 0.035, 0.025, subdivisions=6),
         "apple": lambda: dimpled_apple(),
         "banana": lambda: bent_banana(),
         "capsule": lambda: capsule(),
