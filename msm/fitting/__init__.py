@@ -181,6 +181,7 @@ class _Fitter:
         self.keep_starts = 99
         self.fine_greedy = True
         self.fine_iters = 60 if n_hint <= 30 else 100
+        self.revive_rounds = 2 if n_hint <= 30 else 4
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -273,7 +274,7 @@ class _Fitter:
         Returns fine-grid voxel centres, radii and the winning start's name.
         """
         from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
-                              relocate_weakest)
+                              place_on_errors, relocate_weakest)
 
         g, gc, cg = self.grid, self.coarse(), self.columns()
         smp_c = gc.samples()
@@ -341,14 +342,20 @@ class _Fitter:
         if v2 > v1:
             cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
         # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
-        # refinement cannot bring them back) go to the largest uncovered regions, then refine again
-        for _ in range(2 if n >= 2 else 0):
+        # refinement cannot bring them back) are born again under the largest surface errors, the
+        # others shrunk a little, or else moved to the largest uncovered regions; refined again
+        for _ in range(self.revive_rounds):
             con = cols.contributions(cw, rw)
-            dead = int(np.count_nonzero(con <= 1e-5 * v1))
-            if dead == 0:
+            dead = np.flatnonzero(con <= 1e-5 * v1)
+            if len(dead) == 0:
                 break
-            c2, r2 = relocate_weakest(g, *g.to_voxels(cw, rw), con, k=min(dead, max(1, n // 4)))
-            cw2, rw2, v2 = cols.refine(*g.to_world(c2, r2), iters=self.fine_iters)
+            cv, rv = g.to_voxels(cw, rw)
+            moves = (place_on_errors(g, cv, rv, dead),
+                     relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4))))
+            for c2, r2 in moves:
+                cw2, rw2, v2 = cols.refine(*g.to_world(c2, r2), iters=self.fine_iters)
+                if v2 > v1:
+                    break
             if v2 <= v1:
                 break
             cw, rw, v1 = cw2, rw2, v2

@@ -261,6 +261,49 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
     return c, r
 
 
+def place_on_errors(grid: FitGrid, centers_v, radii_v, which, shrink=0.93):
+    """Give the balls ``which`` new places under the largest surface errors of the others ("births").
+
+    A ball buried in the union has no gradient, and neither would a new
+    ball inscribed where the union already covers: so each ball of
+    ``which`` is placed, in turn, as an inscribed ball at depth ``rho`` (0.7
+    times the median radius of the others) under the densest error of the
+    others' union in the surface band (inside not covered, or covered
+    outside; Gaussian density of width ``0.7 rho``), no two within
+    ``2 rho``; the other balls shrink by ``shrink`` so that the new ones
+    show and the optimiser can hand coverage over to them.
+
+    Returns centres (n, 3) and radii (n,) in voxel units (copies).
+    """
+    from scipy import ndimage
+
+    c = np.array(centers_v, float)
+    r = np.array(radii_v, float)
+    keep = np.ones(len(r), bool)
+    keep[np.asarray(which, int)] = False
+    if not keep.any():
+        return c, r
+    d = K.union_distance_grid(*grid.dims, np.ascontiguousarray(c[keep]), np.ascontiguousarray(r[keep]))
+    err = ((grid.inside & (d > 0)) | (~grid.inside & (d < 0))) & (np.abs(grid.sd) <= 3.0)
+    rho = 0.7 * float(np.median(r[keep]))
+    dens = ndimage.gaussian_filter(err.astype(np.float32), sigma=max(0.7 * rho, 1.0))
+    depth = -grid.sd
+    shell = grid.inside & (np.abs(depth - rho) <= 0.75)
+    if not shell.any():
+        shell = grid.inside & (depth >= 0.5 * depth.max())
+    idx = np.argwhere(shell)
+    val = dens[tuple(idx.T)].astype(float)
+    for s in which:
+        q = int(np.argmax(val))
+        if val[q] <= 0:
+            break
+        c[s] = idx[q]
+        r[s] = max(float(depth[tuple(idx[q])]), 1.0)
+        val[np.linalg.norm(idx - idx[q], axis=1) < 2.0 * rho] = 0.0
+    r[keep] *= shrink
+    return c, r
+
+
 def axial_start(grid: FitGrid, n: int, jitter=0.3, seed=0):
     """:func:`axial` with centres moved ``jitter`` voxels at random, so an optimiser can leave the axis."""
     c, r = axial(grid, n)
