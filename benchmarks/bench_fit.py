@@ -6,7 +6,7 @@ from the issue and ``shared/benchmarks/fitting-peers.md``), then the issue's
 targets, each met or missed.  ``IoU`` is the report's (exact in z);
 ``vox IoU`` counts 6 million voxel centres, the way the peer figures were
 measured.  Times are fit times (mesh loading included, metrics excluded) on
-this machine, one run each: noisy when shared.
+this machine: noisy when shared, so ``--repeat 3`` prints medians.
 """
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ import glob
 import os
 import sys
 import time
+
+import numpy as np
 
 import msm
 from msm.fitting import _as_shape, _solid_of, shapes
@@ -39,6 +41,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="N = 5, 10, 20 only")
     ap.add_argument("--only", default=None, help="comma-separated shape names")
+    ap.add_argument("--repeat", type=int, default=1, help="fit each case this many times; the median time is shown")
     a = ap.parse_args(argv)
     ns_an = [5, 10, 20] if a.quick else [5, 10, 20, 50, 100]
     jobs = [(nm, (lambda nm=nm: shapes.by_name(nm)), ns_an) for nm in ("prolate", "oblate", "apple", "banana")]
@@ -58,7 +61,11 @@ def main(argv=None):
     for nm, make, ns in jobs:
         src = make()
         for n in ns:
-            model, r = msm.fit(src, n=n, units="m")
+            times = []
+            for _ in range(max(1, a.repeat)):
+                model, r = msm.fit(src, n=n, units="m")
+                times.append(r.seconds)
+            r.seconds = float(np.median(times))
             solid = _solid_of(_as_shape(src, units="m"))
             c = model.centers @ model.frame_rotation.T + model.frame_offset
             vox = voxel_iou(solid, c, model.radii)

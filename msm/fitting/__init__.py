@@ -178,10 +178,10 @@ class _Fitter:
         self._columns_by = {}
         # the fine refinement: more columns and steps for many balls (balls of a few columns lose accuracy)
         self.fine_columns = 160 if n_hint <= 30 else 220
-        self.keep_starts = 99
-        self.fine_greedy = True
+        self.keep_starts = 2
+        self.wide_iters = 30  # the wide soft-loss stage; 40 gains 2e-4 of mean IoU for 40% more time
         self.fine_iters = 60 if n_hint <= 30 else 100
-        self.revive_rounds = 2 if n_hint <= 30 else 4
+        self.revive_rounds = 1 if n_hint <= 30 else 4
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -278,7 +278,7 @@ class _Fitter:
 
         g, gc, cg = self.grid, self.coarse(), self.columns()
         smp_c = gc.samples()
-        quick = ((1.0, 40), (0.4, 40))
+        quick = ((1.0, self.wide_iters), (0.4, 40))
 
         def score(c, r):
             return cg.iou(*gc.to_world(c, r))
@@ -324,11 +324,9 @@ class _Fitter:
             if " + moves" not in name:
                 name += " + moves"
         # the coarse winner and the plain greedy start, each optimised on the fine grid, then polished
-        fine = [(name, *g.to_voxels(*gc.to_world(c, r)))]
-        if self.fine_greedy:
-            fine.append(("greedy", *self.greedy(n)))
+        fine = [(name, *g.to_voxels(*gc.to_world(c, r))), ("greedy", *self.greedy(n))]
         cols = self.columns(fine=True)
-        wide, narrow = ((1.0, 40),), ((0.3, 50),)
+        wide, narrow = ((1.0, self.wide_iters),), ((0.3, 50),)
         best = None
         for name, c0, r0 in fine:  # the wide stage for both, the narrow stage and the polish for the better
             c1, r1 = optimize(g, c0, r0, samples=self.samples(), stages=wide)
@@ -338,9 +336,10 @@ class _Fitter:
         c1, r1 = optimize(g, best[1], best[2], samples=self.samples(), stages=narrow)
         cw, rw, v1 = cols.refine(*g.to_world(c1, r1), iters=self.fine_iters)
         name = best[3]
-        cw2, rw2, v2 = cols.refine(*gc.to_world(raw[2], raw[3]), iters=self.fine_iters)
-        if v2 > v1:
-            cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
+        if raw[0] >= v - 0.005:  # only a start about as good as placed as optimised can win
+            cw2, rw2, v2 = cols.refine(*gc.to_world(raw[2], raw[3]), iters=self.fine_iters)
+            if v2 > v1:
+                cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
         # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
         # refinement cannot bring them back) are born again under the largest surface errors, the
         # others shrunk a little, or else moved to the largest uncovered regions; refined again

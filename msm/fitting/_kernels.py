@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import njit
-from ..massprops import column_union_intervals  # one merge of the balls on a column, shared
+from ..massprops import column_union_intervals, half_chord  # one merge of the balls on a column, shared
 
 
 @njit
@@ -149,12 +149,24 @@ def voxel_fractions(start, z, nx, ny, sub, z0, h, nz):
 
 
 @njit
-def column_overlap(start, z, x0, y0, h, nx, ny, centers, radii):
-    """Exact-in-z volumes of shape, union of balls and their intersection.
+def _points_in(a, b, z0, h):
+    """Number of grid heights ``z0 + k h`` in ``[a, b)``."""
+    if b <= a:
+        return 0.0
+    return float(max(0, int(np.ceil((b - z0) / h)) - int(np.ceil((a - z0) / h))))
 
-    Returns (3,) float: shape volume, union volume, intersection volume
-    (midpoint rule in ``x, y`` with cell area ``h**2``).
-    """
+
+@njit
+def _measure(a, b, z0, h, counting):
+    """Length of ``[a, b]``, or with ``counting`` the grid heights in it."""
+    if counting:
+        return _points_in(a, b, z0, h)
+    return b - a if b > a else 0.0
+
+
+@njit
+def _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, counting):
+    """Per-column measures of shape, union and intersection, summed (see the two callers)."""
     n = radii.shape[0]
     lo = np.empty(max(n, 1))
     hi = np.empty(max(n, 1))
@@ -167,35 +179,27 @@ def column_overlap(start, z, x0, y0, h, nx, ny, centers, radii):
             py = y0 + j * h
             c = i * ny + j
             a = start[c]
-            b = start[c + 1]
-            npair = (b - a) // 2
-            ls = 0.0
+            npair = (start[c + 1] - a) // 2
             for p in range(npair):
-                ls += z[a + 2 * p + 1] - z[a + 2 * p]
+                vs += _measure(z[a + 2 * p], z[a + 2 * p + 1], z0, h, counting)
             m = column_union_intervals(px, py, centers, radii, lo, hi)
-            lu = 0.0
             for q in range(m):
-                lu += hi[q] - lo[q]
-            li = 0.0
-            if m > 0 and npair > 0:
+                vu += _measure(lo[q], hi[q], z0, h, counting)
                 for p in range(npair):
-                    za = z[a + 2 * p]
-                    zb = z[a + 2 * p + 1]
-                    for q in range(m):
-                        li += _overlap(za, zb, lo[q], hi[q])
-            vs += ls
-            vu += lu
-            vi += li
-    area = h * h
-    return np.array([vs * area, vu * area, vi * area])
+                    vi += _measure(max(z[a + 2 * p], lo[q]), min(z[a + 2 * p + 1], hi[q]), z0, h, counting)
+    return vs, vu, vi
 
 
 @njit
-def _points_in(a, b, z0, h):
-    """Number of grid heights ``z0 + k h`` in ``[a, b)``."""
-    if b <= a:
-        return 0
-    return max(0, int(np.ceil((b - z0) / h)) - int(np.ceil((a - z0) / h)))
+def column_overlap(start, z, x0, y0, h, nx, ny, centers, radii):
+    """Exact-in-z volumes of shape, union of balls and their intersection.
+
+    Returns (3,) float: shape volume, union volume, intersection volume
+    (midpoint rule in ``x, y`` with cell area ``h**2``).
+    """
+    vs, vu, vi = _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, 0.0, False)
+    area = h * h
+    return np.array([vs * area, vu * area, vi * area])
 
 
 @njit
@@ -207,31 +211,10 @@ def column_voxel_counts(start, z, x0, y0, h, nx, ny, z0, centers, radii):
     ball.  This is how voxel IoU figures of other tools are measured
     (inside tests at voxel centres), done per column with intervals.
 
-    Returns (3,) int64: shape, union, intersection counts.
+    Returns (3,) float: shape, union, intersection counts.
     """
-    n = radii.shape[0]
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    cs = 0
-    cu = 0
-    ci = 0
-    for i in range(nx):
-        px = x0 + i * h
-        for j in range(ny):
-            py = y0 + j * h
-            c = i * ny + j
-            a = start[c]
-            npair = (start[c + 1] - a) // 2
-            for p in range(npair):
-                cs += _points_in(z[a + 2 * p], z[a + 2 * p + 1], z0, h)
-            m = column_union_intervals(px, py, centers, radii, lo, hi)
-            for q in range(m):
-                cu += _points_in(lo[q], hi[q], z0, h)
-                for p in range(npair):
-                    za = max(z[a + 2 * p], lo[q])
-                    zb = min(z[a + 2 * p + 1], hi[q])
-                    ci += _points_in(za, zb, z0, h)
-    return np.array([cs, cu, ci])
+    vs, vu, vi = _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, True)
+    return np.array([vs, vu, vi])
 
 
 @njit
@@ -509,11 +492,8 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
             m = 0
             for q in range(cnt[c], cnt[c + 1]):  # chords, insertion-sorted by lower end
                 s = ball[q]
-                dx = px - centers[s, 0]
-                dy = py - centers[s, 1]
-                d2 = radii[s] * radii[s] - dx * dx - dy * dy
-                if d2 > 0.0:
-                    half = np.sqrt(d2)
+                half = half_chord(px, py, centers, radii, s)
+                if half > 0.0:
                     a = centers[s, 2] - half
                     k = m
                     while k > 0 and lo[k - 1] > a:
@@ -613,11 +593,8 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
                 vs += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
             m = 0
             for s in range(n):
-                dx = px - centers[s, 0]
-                dy = py - centers[s, 1]
-                d2 = radii[s] * radii[s] - dx * dx - dy * dy
-                if d2 > 0.0:
-                    half = np.sqrt(d2)
+                half = half_chord(px, py, centers, radii, s)
+                if half > 0.0:
                     for e in range(2):
                         zz = centers[s, 2] - half if e == 0 else centers[s, 2] + half
                         k = m
