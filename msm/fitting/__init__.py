@@ -371,18 +371,23 @@ def _park_buried(cols, cw, rw):
     A ball inside the union adds no volume, but one just under the surface
     still touches what the body hits once the contact overlap exceeds its
     depth, doubling the contact stiffness (a multi-sphere artefact).  Parked
-    deep inside, it cannot touch anything.  Returns centres, radii and the
-    number parked.
+    deep inside, it cannot touch anything.  Balls that each add less than
+    1e-5 of IoU are parked, least first, until 2e-5 in all would be lost.
+    Returns centres, radii and the number parked.
     """
     cw = np.array(cw, float)
     rw = np.array(rw, float)
     parked = np.zeros(len(rw), bool)
+    lost = 0.0
     while len(rw) > 1:
         con = cols.contributions(cw, rw)  # again after each move: two coincident balls bury each other
         todo = np.flatnonzero((con <= 1e-5) & ~parked)  # less than 1e-5 of IoU: nothing
         if len(todo) == 0:
             break
-        s = todo[0]
+        s = todo[int(np.argmin(con[todo]))]
+        lost += max(float(con[s]), 0.0)
+        if lost > 2e-5:  # many balls that each add little still add up (a dense row of them)
+            break
         others = np.flatnonzero(np.arange(len(rw)) != s)
         # the ball reaching deepest around it (inside that one, half its radius adds nothing either)
         j = others[int(np.argmax(rw[others] - np.linalg.norm(cw[others] - cw[s], axis=1)))]
