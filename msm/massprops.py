@@ -54,6 +54,15 @@ class MassProperties:
 
 
 @njit
+def half_chord(px, py, centers, radii, s):
+    """Half the chord that the column ``(px, py)`` cuts in ball ``s`` (0 if it misses)."""
+    dx = px - centers[s, 0]
+    dy = py - centers[s, 1]
+    d2 = radii[s] * radii[s] - dx * dx - dy * dy
+    return np.sqrt(d2) if d2 > 0.0 else 0.0
+
+
+@njit
 def column_union_intervals(px, py, centers, radii, lo, hi):
     """Merged intervals of the union of balls on the column ``(px, py)``.
 
@@ -63,11 +72,8 @@ def column_union_intervals(px, py, centers, radii, lo, hi):
     n = radii.shape[0]
     m = 0
     for s in range(n):
-        dx = px - centers[s, 0]
-        dy = py - centers[s, 1]
-        d2 = radii[s] * radii[s] - dx * dx - dy * dy
-        if d2 > 0.0:
-            half = np.sqrt(d2)
+        half = half_chord(px, py, centers, radii, s)
+        if half > 0.0:
             lo[m] = centers[s, 2] - half
             hi[m] = centers[s, 2] + half
             m += 1
