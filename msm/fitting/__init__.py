@@ -202,10 +202,6 @@ class _Fitter:
             self._samples = self.grid.samples()
         return self._samples
 
-    def iou(self, cv, rv, columns=250):
-        cw, rw = self.grid.to_world(cv, rv)
-        return _iou(self.solid, cw, rw, columns)
-
     def coarse(self):
         """A grid with about a quarter of the voxels, for comparing starts cheaply."""
         if self._coarse is None:
@@ -269,8 +265,10 @@ class _Fitter:
         placed (an exact layout, such as the medial balls of a spheroid, can
         be finer than the voxels resolve) is refined the same way and kept
         if better.  Finally balls that add nothing (buried, or shrunk to
-        nothing, where the gradient is zero) are moved to the largest
-        uncovered regions and the fit refined again, while that helps.
+        nothing, where the gradient is zero) are born again under the
+        largest surface errors (:func:`~msm.fitting.methods.place_on_errors`),
+        or else moved to the largest uncovered regions, and the fit refined
+        again, while that helps.
         Returns fine-grid voxel centres, radii and the winning start's name.
         """
         from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
@@ -297,10 +295,10 @@ class _Fitter:
             cp = np.vstack([cp, cp[:1]])
             rp = np.concatenate([rp, [0.0]])
             starts[f"fit for n={n - 1} plus a ball"] = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
-        # the wide stage for every start, the narrow one for the best two
         # the best start as it is (an exact layout such as the medial balls of a spheroid can be
         # better than the voxel grids resolve), polished at the end beside the optimised winner
         raw = max(((score(c0, r0), name, c0, r0) for name, (c0, r0) in starts.items()), key=lambda x: x[0])
+        # the wide stage for every start, the narrow one for the best two
         cands = []
         for name, (c0, r0) in starts.items():
             c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[:1])
@@ -349,10 +347,10 @@ class _Fitter:
             if len(dead) == 0:
                 break
             cv, rv = g.to_voxels(cw, rw)
-            moves = (place_on_errors(g, cv, rv, dead),
-                     relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4))))
-            for c2, r2 in moves:
-                cw2, rw2, v2 = cols.refine(*g.to_world(c2, r2), iters=self.fine_iters)
+            moves = (lambda: place_on_errors(g, cv, rv, dead),
+                     lambda: relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4))))
+            for move in moves:
+                cw2, rw2, v2 = cols.refine(*g.to_world(*move()), iters=self.fine_iters)
                 if v2 > v1:
                     break
             if v2 <= v1:
@@ -360,9 +358,8 @@ class _Fitter:
             cw, rw, v1 = cw2, rw2, v2
             if " + revived" not in name:
                 name += " + revived"
-        best = (v1, cw, rw, name)
-        c, r = g.to_voxels(best[1], best[2])
-        return c, r, best[3]
+        c, r = g.to_voxels(cw, rw)
+        return c, r, name
 
 
 def _park_buried(cols, cw, rw):
