@@ -180,8 +180,8 @@ class _Fitter:
         self.fine_columns = 160 if n_hint <= 30 else 220
         self.keep_starts = 2
         self.wide_iters = 30  # the wide soft-loss stage; 40 gains 2e-4 of mean IoU for 40% more time
-        self.fine_iters = 60 if n_hint <= 30 else 100
-        self.revive_rounds = 1 if n_hint <= 30 else 4
+        self.fine_iters = 60 if n_hint <= 30 else (100 if n_hint < 80 else 150)
+        self.revive_rounds = 1 if n_hint <= 30 else 8  # each round stops the loop unless it gains
 
     def greedy(self, n):
         from .methods import greedy_order
