@@ -149,6 +149,16 @@ def voxel_fractions(start, z, nx, ny, sub, z0, h, nz):
 
 
 @njit
+def _inside_length(start, z):
+    """Total inside length of all columns (times ``h**2``: the shape's column volume)."""
+    total = 0.0
+    for c in range(start.shape[0] - 1):
+        for p in range((start[c + 1] - start[c]) // 2):
+            total += z[start[c] + 2 * p + 1] - z[start[c] + 2 * p]
+    return total
+
+
+@njit
 def _points_in(a, b, z0, h):
     """Number of grid heights ``z0 + k h`` in ``[a, b)``."""
     if b <= a:
@@ -473,13 +483,9 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
     own_hi = np.empty(max(n, 1), np.int64)
     gu = np.zeros((n, 4))
     gi = np.zeros((n, 4))
-    vs = 0.0
+    vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
-    for c in range(ncol):
-        a0 = start[c]
-        for p in range((start[c + 1] - a0) // 2):
-            vs += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
     for i in range(nx):
         px = x0 + i * h
         for j in range(ny):
@@ -579,7 +585,7 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     eo = np.empty(2 * max(n, 1), np.int64)  # owner + 1 for a lower end, -(owner + 1) for an upper end
     uu = np.zeros(n)
     ui = np.zeros(n)
-    vs = 0.0
+    vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
     for i in range(nx):
@@ -589,8 +595,6 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
             c = i * ny + j
             a0 = start[c]
             npair = (start[c + 1] - a0) // 2
-            for p in range(npair):
-                vs += z[a0 + 2 * p + 1] - z[a0 + 2 * p]
             m = 0
             for s in range(n):
                 half = half_chord(px, py, centers, radii, s)
