@@ -248,6 +248,18 @@ def cap_resistance(mx, my, mz, wx, wy, wz, dt, i_min):
 
 
 @njit(inline="always")
+def store_wrench(force, torque, b, fx, fy, fz, tx, ty, tz, out, wx, wy, wz, dt, i_min):
+    """Write body ``b``'s force and torque, the torque plus its capped resistance (``out[8:11]``)."""
+    mrx, mry, mrz = cap_resistance(out[8], out[9], out[10], wx, wy, wz, dt, i_min)
+    force[b, 0] = fx
+    force[b, 1] = fy
+    force[b, 2] = fz
+    torque[b, 0] = tx + mrx
+    torque[b, 1] = ty + mry
+    torque[b, 2] = tz + mrz
+
+
+@njit(inline="always")
 def contact_point_motion(b, ax, ay, az, nx, ny, nz, vel, wx, wy, wz, R, imass, iix, iiy, iiz):
     """Velocity of a body's contact point and its effective mass along the normal.
 
@@ -376,16 +388,7 @@ def body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph_off, s
         tx += dy * fsz - dz * fsy + msx
         ty += dz * fsx - dx * fsz + msy
         tz += dx * fsy - dy * fsx + msz
-    mrx, mry, mrz = cap_resistance(out[8], out[9], out[10], wx, wy, wz, dt, i_min)
-    tx += mrx
-    ty += mry
-    tz += mrz
-    force[b, 0] = fx
-    force[b, 1] = fy
-    force[b, 2] = fz
-    torque[b, 0] = tx
-    torque[b, 1] = ty
-    torque[b, 2] = tz
+    store_wrench(force, torque, b, fx, fy, fz, tx, ty, tz, out, wx, wy, wz, dt, i_min)
 
 
 @njit
@@ -566,16 +569,7 @@ def merged_body_forces(b, law, pos, quat, vel, Lb, mass, inertia, sph_first, sph
         else:
             out[5] += 0.4 * fe * dmax
         out[6] = 1.0
-    mrx, mry, mrz = cap_resistance(out[8], out[9], out[10], wx, wy, wz, dt, i_min)
-    tx += mrx
-    ty += mry
-    tz += mrz
-    force[b, 0] = fx
-    force[b, 1] = fy
-    force[b, 2] = fz
-    torque[b, 0] = tx
-    torque[b, 1] = ty
-    torque[b, 2] = tz
+    store_wrench(force, torque, b, fx, fy, fz, tx, ty, tz, out, wx, wy, wz, dt, i_min)
 
 
 @njit
