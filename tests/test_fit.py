@@ -47,6 +47,44 @@ def test_soft_loss_matches_naive_and_its_gradient():
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-6)
 
 
+def _naive_min_loss(x, pts, tgt, w, eps, rmin):
+    """The nearest-ball soft loss and its gradient in numpy, over every point and ball."""
+    n = len(x) // 4
+    c = x[: 3 * n].reshape(n, 3)
+    r = np.maximum(x[3 * n:], rmin)
+    dist = np.linalg.norm(pts[:, None] - c[None], axis=2)
+    k = np.argmin(dist - r[None], axis=1)
+    sd = dist[np.arange(len(pts)), k] - r[k]
+    u = np.where(sd > 6 * eps, 0.0, np.where(sd < -6 * eps, 1.0, 1.0 / (1.0 + np.exp(sd / eps))))
+    gsd = np.where(np.abs(sd) <= 6 * eps, 2.0 * w * (u - tgt) * (-u * (1.0 - u) / eps), 0.0)
+    g = np.zeros(4 * n)
+    unit = (c[k] - pts) / dist[np.arange(len(pts)), k][:, None]
+    for a in range(3):
+        np.add.at(g, 3 * k + a, gsd * unit[:, a])
+    np.add.at(g, 3 * n + k, -gsd * (x[3 * n:][k] >= rmin))
+    return float(np.sum(w * (u - tgt) ** 2)), g
+
+
+@pytest.mark.parametrize("eps", [1.0, 0.3])
+def test_blocked_min_loss_matches_every_point_and_ball(eps):
+    from msm.fitting.methods import FitGrid
+
+    grid = FitGrid(Solid(shapes.spheroid(30.0, 20.0, 20.0)), target_voxels=30_000)
+    s = grid.samples(block=4)
+    assert len(s.bstart) - 1 > 20 and s.bstart[-1] == len(s.pts)
+    rng = np.random.default_rng(5)
+    mid = 0.5 * np.array(grid.dims, float)
+    c = mid + rng.normal(0, 4.0, (7, 3))
+    x = np.concatenate([c.ravel(), rng.uniform(2.0, 9.0, 7)])
+    x[-1] = 0.2  # one ball below the smallest radius, held at rmin
+    ref, gref = _naive_min_loss(x, s.pts, s.target.astype(float), s.weight, eps, 0.5)
+    for blocks in (s, s.one_block()):
+        loss, g = K.min_union_loss(x, blocks.pts, blocks.target, blocks.weight, blocks.bstart, blocks.bcen,
+                                   blocks.brad, eps, 0.5)
+        assert loss == pytest.approx(ref, rel=1e-9)
+        np.testing.assert_allclose(g, gref, rtol=1e-7, atol=1e-9 * np.abs(gref).max())
+
+
 def test_ray_parity_occupancy_matches_analytic_sphere():
     R = 1.0
     solid = Solid(shapes.sphere(R, subdivisions=5))

@@ -357,7 +357,7 @@ def ball_mark(covered, ci, cj, ck, rv):
 
 
 @njit
-def min_union_loss(params, pts, target, weight, eps, rmin):
+def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
     """Soft symmetric-difference loss with the exact union distance.
 
     The union's signed distance outside is ``d(p) = min_i (|p - c_i| - r_i)``
@@ -367,58 +367,101 @@ def min_union_loss(params, pts, target, weight, eps, rmin):
     balls meet the surface (overlaps count once, as in the true union);
     the gradient goes to the ball nearest each point.
 
-    Parameters and returns as :func:`soft_union_loss`.
+    The points come in blocks: block ``b`` holds points
+    ``bstart[b]:bstart[b + 1]``, all within ``brad[b]`` of ``bcen[b]``.  A
+    ball whose distance can exceed no point's minimum in the block is
+    skipped there, and a block wholly deeper than ``6 eps`` inside or
+    outside the union adds its constant without a look at its points, so the
+    result is that of the plain loop over all points and balls (one block of
+    radius ``inf`` is that loop).
+
+    Parameters and returns as :func:`soft_union_loss`, plus the blocks.
     """
     n = params.shape[0] // 4
     grad = np.zeros(params.shape[0])
     loss = 0.0
-    M = pts.shape[0]
     cut = 6.0 * eps
-    for p in range(M):
-        x = pts[p, 0]
-        y = pts[p, 1]
-        zz = pts[p, 2]
-        best = np.inf
-        ib = -1
-        bd = 0.0
+    lo = np.empty(n)
+    cand = np.empty(n, np.int64)
+    for b in range(bstart.shape[0] - 1):
+        rho = brad[b]
+        up = np.inf
+        low = np.inf
         for i in range(n):
-            dx = x - params[3 * i]
-            dy = y - params[3 * i + 1]
-            dz = zz - params[3 * i + 2]
             r = params[3 * n + i]
             if r < rmin:
                 r = rmin
-            d2 = dx * dx + dy * dy + dz * dz
-            # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
-            lim = best + r
-            if lim > 0.0 and d2 >= lim * lim:
+            dx = bcen[b, 0] - params[3 * i]
+            dy = bcen[b, 1] - params[3 * i + 1]
+            dz = bcen[b, 2] - params[3 * i + 2]
+            sd = np.sqrt(dx * dx + dy * dy + dz * dz) - r
+            lo[i] = sd - rho
+            if sd + rho < up:
+                up = sd + rho  # no point of the block is farther than this from the union
+            if sd - rho < low:
+                low = sd - rho
+        p0 = bstart[b]
+        p1 = bstart[b + 1]
+        if up < -cut or low > cut:  # the whole block deep inside or far outside: constant
+            t_in = 1.0 if up < -cut else 0.0
+            for p in range(p0, p1):
+                res = t_in - target[p]
+                loss += weight[p] * res * res
+            continue
+        m = 0
+        for i in range(n):
+            if lo[i] <= up:
+                cand[m] = i
+                m += 1
+                if lo[i] < lo[cand[0]]:  # the nearest ball first: its distance prunes the others sooner
+                    cand[m - 1] = cand[0]
+                    cand[0] = i
+        for p in range(p0, p1):
+            x = pts[p, 0]
+            y = pts[p, 1]
+            zz = pts[p, 2]
+            best = np.inf
+            ib = -1
+            bd = 0.0
+            for a in range(m):
+                i = cand[a]
+                dx = x - params[3 * i]
+                dy = y - params[3 * i + 1]
+                dz = zz - params[3 * i + 2]
+                r = params[3 * n + i]
+                if r < rmin:
+                    r = rmin
+                d2 = dx * dx + dy * dy + dz * dz
+                # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
+                lim = best + r
+                if lim > 0.0 and d2 >= lim * lim:
+                    continue
+                d = np.sqrt(d2)
+                sd = d - r
+                if sd < best:
+                    best = sd
+                    ib = i
+                    bd = d
+            w = weight[p]
+            if best > cut:
+                res = -target[p]
+                loss += w * res * res
                 continue
-            d = np.sqrt(d2)
-            sd = d - r
-            if sd < best:
-                best = sd
-                ib = i
-                bd = d
-        w = weight[p]
-        if best > cut:
-            res = -target[p]
+            if best < -cut:
+                res = 1.0 - target[p]
+                loss += w * res * res
+                continue
+            u = 1.0 / (1.0 + np.exp(best / eps))
+            res = u - target[p]
             loss += w * res * res
-            continue
-        if best < -cut:
-            res = 1.0 - target[p]
-            loss += w * res * res
-            continue
-        u = 1.0 / (1.0 + np.exp(best / eps))
-        res = u - target[p]
-        loss += w * res * res
-        gsd = 2.0 * w * res * (-u * (1.0 - u) / eps)
-        i = ib
-        if bd > 1e-12:
-            grad[3 * i] += gsd * (params[3 * i] - x) / bd
-            grad[3 * i + 1] += gsd * (params[3 * i + 1] - y) / bd
-            grad[3 * i + 2] += gsd * (params[3 * i + 2] - zz) / bd
-        if params[3 * n + i] >= rmin:
-            grad[3 * n + i] -= gsd
+            gsd = 2.0 * w * res * (-u * (1.0 - u) / eps)
+            i = ib
+            if bd > 1e-12:
+                grad[3 * i] += gsd * (params[3 * i] - x) / bd
+                grad[3 * i + 1] += gsd * (params[3 * i + 1] - y) / bd
+                grad[3 * i + 2] += gsd * (params[3 * i + 2] - zz) / bd
+            if params[3 * n + i] >= rmin:
+                grad[3 * n + i] -= gsd
     return loss, grad
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,12 +60,13 @@ class FitGrid:
     def to_voxels(self, c, r):
         return (np.asarray(c, float) - self.origin) / self.pitch, np.asarray(r, float) / self.pitch
 
-    def samples(self, band=3.0, far=6.0):
-        """Points, targets and weights for the optimiser (voxel units).
+    def samples(self, band=3.0, far=6.0, block=4):
+        """Points, targets and weights for the optimiser (voxel units), as :class:`Samples`.
 
         All voxels within ``band`` voxels of the surface; deeper inside and
         out to ``far`` outside, every second voxel in each direction with
-        weight 8.
+        weight 8.  The points are grouped in cubes of ``block`` voxels (see
+        :func:`msm.fitting._kernels.min_union_loss`).
         """
         idx = np.indices(self.dims).reshape(3, -1).T
         sd = self.sd.reshape(-1)
@@ -73,8 +75,40 @@ class FitGrid:
         coarse = (idx % 2 == 0).all(axis=1) & ~near & (sd <= far)
         keep = near | coarse
         w = np.where(near, 1.0, 8.0)[keep]
-        return (np.ascontiguousarray(idx[keep], float), np.ascontiguousarray(frac[keep], np.float32),
-                np.ascontiguousarray(w))
+        pts = idx[keep]
+        cell = pts // int(block)
+        nb = cell.max(axis=0) + 1
+        key = (cell[:, 0] * nb[1] + cell[:, 1]) * nb[2] + cell[:, 2]
+        order = np.argsort(key, kind="stable")
+        key, pts, w, tgt = key[order], pts[order].astype(float), w[order], frac[keep][order]
+        bstart = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True]).astype(np.int64)
+        lo = np.minimum.reduceat(pts, bstart[:-1], axis=0)
+        hi = np.maximum.reduceat(pts, bstart[:-1], axis=0)
+        bcen = 0.5 * (lo + hi)
+        brad = 0.5 * np.linalg.norm(hi - lo, axis=1) + 1e-9
+        return Samples(np.ascontiguousarray(pts), np.ascontiguousarray(tgt, np.float32),
+                       np.ascontiguousarray(w), bstart, np.ascontiguousarray(bcen), brad)
+
+
+class Samples(NamedTuple):
+    """Sample points of a :class:`FitGrid` for the soft loss, grouped in blocks.
+
+    ``pts`` (M, 3), ``target`` (M,) inside fractions, ``weight`` (M,);
+    block ``b`` holds points ``bstart[b]:bstart[b + 1]``, all within
+    ``brad[b]`` of ``bcen[b]``.
+    """
+
+    pts: np.ndarray
+    target: np.ndarray
+    weight: np.ndarray
+    bstart: np.ndarray
+    bcen: np.ndarray
+    brad: np.ndarray
+
+    def one_block(self):
+        """The same points as one block of infinite radius: the plain loop over all points and balls."""
+        return self._replace(bstart=np.array([0, len(self.pts)], np.int64),
+                             bcen=np.zeros((1, 3)), brad=np.array([np.inf]))
 
 
 # ---------------------------------------------------------------- greedy
@@ -353,17 +387,19 @@ def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 5
     """
     from scipy.optimize import minimize
 
-    pts, tgt, w = samples if samples is not None else grid.samples()
+    s = samples if samples is not None else grid.samples()
     n = len(radii_v)
     x = np.concatenate([np.asarray(centers_v, float).reshape(-1), np.asarray(radii_v, float)])
     rmin = 0.5
     bounds = [(None, None)] * (3 * n) + [(rmin, None)] * n
-    scale = 1.0 / max(w.sum(), 1.0)
-    kern = K.min_union_loss if loss == "min" else K.soft_union_loss
+    scale = 1.0 / max(s.weight.sum(), 1.0)
     with single_thread_blas():
         for eps, iters in stages:
             def f(xx, eps=eps):
-                loss_, g = kern(xx, pts, tgt, w, eps, rmin)
+                if loss == "min":
+                    loss_, g = K.min_union_loss(xx, s.pts, s.target, s.weight, s.bstart, s.bcen, s.brad, eps, rmin)
+                else:
+                    loss_, g = K.soft_union_loss(xx, s.pts, s.target, s.weight, eps, rmin)
                 return loss_ * scale, g * scale
 
             res = minimize(f, x, jac=True, method="L-BFGS-B", bounds=bounds,
