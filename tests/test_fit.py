@@ -159,6 +159,57 @@ def test_column_gradient_matches_the_analytic_derivatives_and_finite_differences
         assert gi[s, d] == pytest.approx(fd[2], abs=0.06 * scale)
 
 
+
+def test_smooth_rim_gradient_is_the_derivative_of_its_own_column_volumes():
+    """With smoothed rims the gradient is that of the function evaluated, down to tiny steps."""
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.sphere(0.03))
+    cg = ColumnGrid(solid, columns=100)
+    args = (cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny)
+    rng = np.random.default_rng(11)
+    c = rng.normal(size=(8, 3)) * 0.01
+    r = rng.uniform(0.006, 0.02, 8)
+    _, _, _, gu, gi = K.column_iou_grad(*args, c, r, 0.5)
+    step = 1e-3 * cg.h  # far below a column: the exact chords' sum is dominated by its rim columns here
+    for s in range(8):
+        for d in range(4):
+            cp, cm, rp, rm = c.copy(), c.copy(), r.copy(), r.copy()
+            if d < 3:
+                cp[s, d] += step
+                cm[s, d] -= step
+            else:
+                rp[s] += step
+                rm[s] -= step
+            fp = K.column_iou_grad(*args, cp, rp, 0.5)
+            fm = K.column_iou_grad(*args, cm, rm, 0.5)
+            scale = 4 * np.pi * r[s] ** 2
+            assert gu[s, d] == pytest.approx((fp[1] - fm[1]) / (2 * step), abs=0.01 * scale)
+            assert gi[s, d] == pytest.approx((fp[2] - fm[2]) / (2 * step), abs=0.01 * scale)
+    # the smoothing takes (pi / 6) wc^3, wc^2 = 0.5 r h, from a lone ball: in the integral; the rim
+    # band is a quarter of a column wide, so the columns sample it unevenly
+    one_c, one_r = np.zeros((1, 3)), np.array([0.012])
+    v0 = K.column_iou_grad(*args, one_c, one_r, 0.0)[1]
+    v1 = K.column_iou_grad(*args, one_c, one_r, 0.5)[1]
+    lost = np.pi / 6 * (0.5 * one_r[0] * cg.h) ** 1.5
+    assert 0.3 * lost < v0 - v1 < 3.0 * lost
+    assert (v0 - v1) / v0 < 1e-3  # a ball of 20 columns radius loses under 0.1% of its volume
+
+
+def test_refine_moves_only_the_free_balls():
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.spheroid(0.04, 0.025, 0.025))
+    cg = ColumnGrid(solid, columns=80, rim=0.5)
+    c = np.array([[-0.02, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    r = np.array([0.018, 0.018, 0.01])
+    v0 = cg.iou(c, r)
+    c2, r2, v = cg.refine(c, r, iters=50, free=[2])
+    np.testing.assert_array_equal(c2[:2], c[:2])
+    np.testing.assert_array_equal(r2[:2], r[:2])
+    assert v == pytest.approx(cg.iou(c2, r2), abs=1e-12)  # the exact IoU, not the smoothed one
+    assert v > v0 and r2[2] > r[2]
+
 def test_one_pass_contributions_match_removing_each_ball():
     from msm.fitting.methods import ColumnGrid
 

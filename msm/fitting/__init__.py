@@ -181,7 +181,11 @@ class _Fitter:
         self.keep_starts = 2
         self.wide_iters = 30  # the wide soft-loss stage; 40 gains 2e-4 of mean IoU for 40% more time
         self.fine_iters = 60 if n_hint <= 30 else (100 if n_hint < 80 else 150)
-        self.revive_rounds = 1 if n_hint <= 30 else 8  # each round stops the loop unless it gains
+        self.revive_rounds = 1 if n_hint <= 30 else 4  # each round stops the loop unless it gains
+        # many balls: the refinement sees smoothed rims (its steps stall on the noise of exact chords
+        # there) and ends with a long polish; few balls do better with the exact chords, and fast
+        self.rim = 0.0 if n_hint <= 30 else 0.5
+        self.polish_iters = 0 if n_hint <= 30 else 600
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -218,7 +222,8 @@ class _Fitter:
 
         key = "fine" if fine else "coarse"
         if key not in self._columns_by:
-            self._columns_by[key] = ColumnGrid(self.solid, columns=self.fine_columns if fine else 100)
+            self._columns_by[key] = (ColumnGrid(self.solid, columns=self.fine_columns, rim=self.rim) if fine
+                                     else ColumnGrid(self.solid, columns=100))
         return self._columns_by[key]
 
     def fit(self, n):
@@ -339,18 +344,27 @@ class _Fitter:
             if v2 > v1:
                 cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
         # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
-        # refinement cannot bring them back) are born again under the largest surface errors, the
-        # others shrunk a little, or else moved to the largest uncovered regions; refined again
+        # refinement cannot bring them back) are born again under the largest surface errors and
+        # refined again, while that helps.  Few balls: born large, the others shrunk a little, or
+        # else moved to the largest uncovered regions.  Many balls: born small (a tenth of the
+        # median radius), each settled with the others held (a newborn refined with the rest
+        # is soon buried again), then all refined; and a long final refinement (the exact IoU
+        # of many balls climbs for hundreds of steps).
+        many = n > 30
         for _ in range(self.revive_rounds):
             con = cols.contributions(cw, rw)
             dead = np.flatnonzero(con <= 1e-5 * v1)
             if len(dead) == 0:
                 break
             cv, rv = g.to_voxels(cw, rw)
-            moves = (lambda: place_on_errors(g, cv, rv, dead),
-                     lambda: relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4))))
+            if many:
+                cb, rb = g.to_world(*place_on_errors(g, cv, rv, dead, shrink=1.0, rho_frac=0.1))
+                moves = (lambda: cols.refine(cb, rb, iters=40, free=dead)[:2],)
+            else:
+                moves = (lambda: g.to_world(*place_on_errors(g, cv, rv, dead)),
+                         lambda: g.to_world(*relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4)))))
             for move in moves:
-                cw2, rw2, v2 = cols.refine(*g.to_world(*move()), iters=self.fine_iters)
+                cw2, rw2, v2 = cols.refine(*move(), iters=self.fine_iters)
                 if v2 > v1:
                     break
             if v2 <= v1:
@@ -358,6 +372,10 @@ class _Fitter:
             cw, rw, v1 = cw2, rw2, v2
             if " + revived" not in name:
                 name += " + revived"
+        if self.polish_iters:
+            cw2, rw2, v2 = cols.refine(cw, rw, iters=self.polish_iters)
+            if v2 > v1:
+                cw, rw, v1 = cw2, rw2, v2
         c, r = g.to_voxels(cw, rw)
         return c, r, name
 

@@ -465,24 +465,56 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
     return loss, grad
 
 
+@njit
+def smooth_half_chord(px, py, centers, radii, s, wc2):
+    """Half chord of ball ``s`` on the column ``(px, py)`` with a smooth rim, and its derivative in ``q``.
+
+    With ``q = r^2 - dx^2 - dy^2`` the half chord is ``sqrt(q)`` where
+    ``q >= wc2`` and, nearer the rim, the quadratic in ``q`` that meets it
+    with the same slope and is 0 at ``q = 0``.  The exact chord has an
+    infinite slope at the rim, so a sum over columns of exact chords is
+    dominated by the few columns that happen to lie nearest the rims: its
+    derivative is noise where the union's surface runs along the columns.
+    The smooth rim has a bounded slope, so the column volume is a function
+    whose gradient is exact.  It takes ``(pi / 6) wc^3`` from each ball
+    (``wc2 = 0.5 r h``: 0.14% of a ball of 10 columns' radius).
+    Returns ``(half, d half / d q)``; ``(0, 0)`` off the footprint.
+    """
+    dx = px - centers[s, 0]
+    dy = py - centers[s, 1]
+    q = radii[s] * radii[s] - dx * dx - dy * dy
+    if q <= 0.0:
+        return 0.0, 0.0
+    if q >= wc2:
+        w = np.sqrt(q)
+        return w, 0.5 / w
+    wc = np.sqrt(wc2)
+    return 1.5 * q / wc - 0.5 * q * q / (wc2 * wc), 1.5 / wc - q / (wc2 * wc)
+
+
 # ---------------------------------------------------------------- exact-IoU gradient
 @njit
-def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
+def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     """Column volumes of shape, union and intersection, and the gradients of the last two.
 
     The volumes are those of :func:`column_overlap` (exact in ``z``, midpoint
-    rule in ``x, y``).  Their derivatives with respect to a ball's centre and
-    radius come from the chord ends the ball owns: on a column at horizontal
-    offset ``(dx, dy)`` from the centre the chord is ``cz -+ w`` with
-    ``w = sqrt(r^2 - dx^2 - dy^2)``, so a union end moves by ``-+(dx, dy)/w``,
-    ``1`` and ``-+r/w`` per unit change of ``(cx, cy), cz, r``; an end counts
-    for the intersection when it lies inside the shape.  Summed over columns
-    this is the surface integral of the shape derivative over the union's
-    exposed surface.  ``1/w`` is capped at the rim (where the quadrature of
-    the integrable ``1/w`` singularity is poor) at its mean over the rim
-    cell, ``sqrt(2 / (r h))``, and the ``0.35 sqrt(h / r)`` part of the
-    rim that the columns miss is restored, so that ``dV/dr`` of a lone ball
-    is ``4 pi r^2`` within about 1% for ``r >= 10 h`` (4% at ``r = 4 h``).
+    rule in ``x, y``) but for the rims of the balls, which are smoothed
+    (:func:`smooth_half_chord`, ``wc2 = rim r h``) so that the volumes are
+    a function whose gradient this is, not a noisy sum dominated by the
+    columns nearest the rims.  With ``rim = 0`` the chords are exact and
+    the gradient is that of the continuous volume instead: ``1 / w`` capped
+    at its mean over the rim cell, ``sqrt(2 / (r h))``, and the
+    ``0.35 sqrt(h / r)`` part of the rim that the columns miss restored
+    (``dV/dr`` of a lone ball is ``4 pi r^2`` within about 1% for
+    ``r >= 10 h``).  That gradient is better for few balls, the smooth rim
+    for many, where the L-BFGS steps stall on the noise of the exact
+    chords.  The derivatives with respect to a ball's
+    centre and radius come from the chord ends the ball owns: on a column
+    at horizontal offset ``(dx, dy)`` from the centre the chord is
+    ``cz -+ w(q)``, ``q = r^2 - dx^2 - dy^2``, so a union end moves by
+    ``-+2 w'(q) (dx, dy)``, ``1`` and ``-+2 w'(q) r`` per unit change of
+    ``(cx, cy), cz, r``; an end counts for the intersection when it lies
+    inside the shape.
 
     Balls are binned by footprint first: the cost is the footprint area of
     the balls, not ``n`` times the columns.
@@ -541,7 +573,7 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
             m = 0
             for q in range(cnt[c], cnt[c + 1]):  # chords, insertion-sorted by lower end
                 s = ball[q]
-                half = half_chord(px, py, centers, radii, s)
+                half, _ = smooth_half_chord(px, py, centers, radii, s, rim * radii[s] * h)
                 if half > 0.0:
                     a = centers[s, 2] - half
                     k = m
@@ -588,8 +620,11 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii):
                     dx = px - centers[s, 0]
                     dy = py - centers[s, 1]
                     r = radii[s]
-                    w = np.sqrt(max(r * r - dx * dx - dy * dy, 0.0))
-                    iw = 1.0 / (max(w, np.sqrt(0.5 * r * h)) * (1.0 - 0.35 * np.sqrt(min(h / r, 1.0))))
+                    if rim > 0.0:
+                        iw = 2.0 * smooth_half_chord(px, py, centers, radii, s, rim * r * h)[1]
+                    else:
+                        w = np.sqrt(max(r * r - dx * dx - dy * dy, 0.0))
+                        iw = 1.0 / (max(w, np.sqrt(0.5 * r * h)) * (1.0 - 0.35 * np.sqrt(min(h / r, 1.0))))
                     # d length / d end (-1 low, +1 high) times d end / d(cx, cy, cz, r)
                     g0 = dx * iw
                     g1 = dy * iw

@@ -295,7 +295,7 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
     return c, r
 
 
-def place_on_errors(grid: FitGrid, centers_v, radii_v, which, shrink=0.93):
+def place_on_errors(grid: FitGrid, centers_v, radii_v, which, shrink=0.93, rho_frac=0.7):
     """Give the balls ``which`` new places under the largest surface errors of the others ("births").
 
     A ball buried in the union has no gradient, and neither would a new
@@ -319,7 +319,7 @@ def place_on_errors(grid: FitGrid, centers_v, radii_v, which, shrink=0.93):
         return c, r
     d = K.union_distance_grid(*grid.dims, np.ascontiguousarray(c[keep]), np.ascontiguousarray(r[keep]))
     err = ((grid.inside & (d > 0)) | (~grid.inside & (d < 0))) & (np.abs(grid.sd) <= 3.0)
-    rho = 0.7 * float(np.median(r[keep]))
+    rho = rho_frac * float(np.median(r[keep]))
     dens = ndimage.gaussian_filter(err.astype(np.float32), sigma=max(0.7 * rho, 1.0))
     depth = -grid.sd
     shell = grid.inside & (np.abs(depth - rho) <= 0.75)
@@ -419,9 +419,15 @@ class ColumnGrid:
         Columns across the larger horizontal extent.
     margin : float
         Extra room around the shape's box (fraction of its extent) that balls may grow into.
+    rim : float
+        The ball rims :meth:`refine` sees: 0 for exact chords (and the
+        gradient of the continuous volume), > 0 for rims smoothed over
+        ``q < rim r h`` (a function with its exact gradient; see
+        :func:`~msm.fitting._kernels.column_iou_grad`).  :meth:`iou` and
+        :meth:`contributions` are always exact.
     """
 
-    def __init__(self, solid, columns=160, margin=0.15):
+    def __init__(self, solid, columns=160, margin=0.15, rim=0.0):
         from .solid import _JX, _JY
 
         blo, bhi = solid.bounds
@@ -434,6 +440,7 @@ class ColumnGrid:
         self.nx = int(np.ceil(ext[0] / h)) + 2 * pad
         self.ny = int(np.ceil(ext[1] / h)) + 2 * pad
         self.solid = solid
+        self.rim = float(rim)
         self.start, self.z = K.column_hits(solid.tris, self.x0, self.y0, h, self.nx, self.ny)
 
     def fits(self, centers, radii):
@@ -467,21 +474,22 @@ class ColumnGrid:
         """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)``."""
         c = x[: 3 * n].reshape(n, 3)
         vs, vu, vi, gu, gi = K.column_iou_grad(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny,
-                                               np.ascontiguousarray(c), np.ascontiguousarray(x[3 * n:]))
+                                               np.ascontiguousarray(c), np.ascontiguousarray(x[3 * n:]), self.rim)
         d = vs + vu - vi
         g = (gi * (vs + vu) - vi * gu) / (d * d)  # d(vi / d)
         return -vi / d, -np.concatenate([g[:, :3].reshape(-1), g[:, 3]])
 
-    def refine(self, centers, radii, *, iters=150, memory=12, rmin=None, ftol=1e-7):
+    def refine(self, centers, radii, *, iters=150, memory=12, rmin=None, ftol=1e-7, free=None):
         """Maximise the exact column IoU by L-BFGS (see :func:`~msm.fitting._kernels.column_iou_grad`).
 
         The column IoU is piecewise smooth (it has kinks where a column enters
         a ball), so the steps are found by backtracking on the function value
         (Armijo) rather than a Wolfe line search, and the curvature memory is
         dropped when a step fails.  Stops after ``iters`` steps, or when five
-        steps in a row gain less than ``ftol`` (relative).
+        steps in a row gain less than ``ftol`` (relative).  With ``free`` (ball
+        indices) only those balls move.
 
-        Returns centres (n, 3), radii (n,) and the column IoU; the input is not modified.
+        Returns centres (n, 3), radii (n,) and the (exact) column IoU; the input is not modified.
         """
         c = np.array(centers, float).reshape(-1, 3)
         r = np.array(radii, float).reshape(-1)
@@ -490,7 +498,19 @@ class ColumnGrid:
         x = np.concatenate([c.reshape(-1), np.maximum(r, rmin)])
         if not self.fits(x[: 3 * n].reshape(n, 3), x[3 * n:]):
             return c, r, self.iou(c, r)
-        f, g = self.value_and_grad(x, n)
+        move = np.ones(4 * n)
+        if free is not None:
+            move[:] = 0.0
+            free = np.asarray(free, int)
+            for k in range(3):
+                move[3 * free + k] = 1.0
+            move[3 * n + free] = 1.0
+
+        def value_and_grad(x):
+            f, g = self.value_and_grad(x, n)
+            return f, g * move
+
+        f, g = value_and_grad(x)
         S, Y = [], []
         step0 = 0.05 * float(np.mean(r))
         stall = 0
@@ -513,7 +533,7 @@ class ColumnGrid:
                 xn = x + t * d
                 xn[3 * n:] = np.maximum(xn[3 * n:], rmin)
                 if self.fits(xn[: 3 * n].reshape(n, 3), xn[3 * n:]):
-                    fn, gn = self.value_and_grad(xn, n)
+                    fn, gn = value_and_grad(xn)
                     if fn <= f + 1e-4 * t * (g @ d):
                         break
                 t *= 0.3
@@ -533,4 +553,5 @@ class ColumnGrid:
             x, f, g = xn, fn, gn
             if stall >= 5:
                 break
-        return x[: 3 * n].reshape(n, 3), x[3 * n:], -float(f)
+        c, r = x[: 3 * n].reshape(n, 3), x[3 * n:]
+        return c, r, (-float(f) if self.rim == 0.0 else self.iou(c, r))
