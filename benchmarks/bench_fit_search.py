@@ -5,7 +5,8 @@ For each shape: ``starts`` random layouts (a third each: inscribed balls at
 random inside points, equal balls of the volume-equivalent size, inscribed
 balls at points drawn towards the medial region), each refined by L-BFGS on
 the exact column IoU (:meth:`msm.fitting.methods.ColumnGrid.refine`, 90
-columns), the best few again on 200 columns; prints the best IoU found
+columns, smoothed rims), the best few again on 200 columns, the winner
+polished; prints the best IoU found
 (exact, 400 columns) beside what ``msm.fit`` returns.  It is the evidence
 behind the claim that IoU 0.97 at N = 10 on the oblate and the dimpled
 apple, and 0.95 on the YCB apple, are out of reach of any 10 balls.
@@ -29,9 +30,13 @@ SOURCES = {"oblate": lambda: shapes.by_name("oblate"), "apple": lambda: shapes.b
            "ycb_013_apple": lambda: os.path.join(os.environ.get("MSM_MESHES", MESHES), "ycb_013_apple.ply")}
 
 
-def search(solid, n, starts, seed=0):
-    """Best (IoU, centres, radii) over ``starts`` random layouts of ``n`` balls."""
-    coarse, fine = ColumnGrid(solid, columns=90), ColumnGrid(solid, columns=200)
+def search(solid, n, starts, seed=0, rim=0.5):
+    """Best (IoU, centres, radii) over ``starts`` random layouts of ``n`` balls.
+
+    ``rim``: the refinement's smoothed rims (0: exact chords, whose noisy
+    derivative can stop the steps early; see ``ColumnGrid``).
+    """
+    coarse, fine = ColumnGrid(solid, columns=90, rim=rim), ColumnGrid(solid, columns=200, rim=rim)
     g = FitGrid(solid, 200_000)
     iv = np.argwhere(g.inside)
     pts = g.origin + iv * g.pitch
@@ -53,7 +58,8 @@ def search(solid, n, starts, seed=0):
             c2, r2, v2 = fine.refine(c1, r1, iters=150)
             if v2 > best[0]:
                 best = (v2, c2, r2)
-    return best
+    c, r, v = fine.refine(best[1], best[2], iters=600)  # the winner polished
+    return (v, c, r) if v > best[0] else best
 
 
 def main(argv=None):
@@ -61,13 +67,14 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--starts", type=int, default=300)
     ap.add_argument("--only", default=",".join(SOURCES))
+    ap.add_argument("--rim", type=float, default=0.5, help="smoothed rims for the refinement (0: exact chords)")
     a = ap.parse_args(argv)
     print(f"{'shape':<16} {'N':>3} {'starts':>6} {'best found':>10} {'msm.fit':>8} {'search s':>8}")
     for name in a.only.split(","):
         src = SOURCES[name]()
         solid = _solid_of(_as_shape(src, units="m"))
         t0 = time.perf_counter()
-        v, c, r = search(solid, a.n, a.starts)
+        v, c, r = search(solid, a.n, a.starts, rim=a.rim)
         secs = time.perf_counter() - t0
         _, rep = msm.fit(src, n=a.n, units="m")
         print(f"{name:<16} {a.n:>3} {a.starts:>6} {_iou(solid, c, r, 400):>10.4f} {rep.iou:>8.4f} {secs:>8.1f}",
