@@ -36,7 +36,7 @@ def search(solid, n, starts, seed=0, rim=0.5):
     ``rim``: the refinement's smoothed rims (0: exact chords, whose noisy
     derivative can stop the steps early; see ``ColumnGrid``).
     """
-    coarse, fine = ColumnGrid(solid, columns=90, rim=rim), ColumnGrid(solid, columns=200, rim=rim)
+    coarse, fine = ColumnGrid(solid, columns=90), ColumnGrid(solid, columns=200)
     g = FitGrid(solid, 200_000)
     iv = np.argwhere(g.inside)
     pts = g.origin + iv * g.pitch
@@ -53,12 +53,12 @@ def search(solid, n, starts, seed=0, rim=0.5):
             c = pts[idx]
             r = (np.maximum(depth[idx], 2 * g.pitch) if k % 3 == 0
                  else np.full(n, solid.eq_radius * n ** (-1 / 3) * rng.uniform(1.0, 1.6)))
-        c1, r1, v = coarse.refine(c, r, iters=300)
+        c1, r1, v = coarse.refine(c, r, iters=300, rim=rim)
         if v > best[0] - 0.003:
-            c2, r2, v2 = fine.refine(c1, r1, iters=150)
+            c2, r2, v2 = fine.refine(c1, r1, iters=150, rim=rim)
             if v2 > best[0]:
                 best = (v2, c2, r2)
-    c, r, v = fine.refine(best[1], best[2], iters=600)  # the winner polished
+    c, r, v = fine.refine(best[1], best[2], iters=600, rim=rim)  # the winner polished
     return (v, c, r) if v > best[0] else best
 
 

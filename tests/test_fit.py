@@ -200,11 +200,11 @@ def test_refine_moves_only_the_free_balls():
     from msm.fitting.methods import ColumnGrid
 
     solid = Solid(shapes.spheroid(0.04, 0.025, 0.025))
-    cg = ColumnGrid(solid, columns=80, rim=0.5)
+    cg = ColumnGrid(solid, columns=80)
     c = np.array([[-0.02, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.0]])
     r = np.array([0.018, 0.018, 0.01])
     v0 = cg.iou(c, r)
-    c2, r2, v = cg.refine(c, r, iters=50, free=[2])
+    c2, r2, v = cg.refine(c, r, iters=50, free=[2], rim=0.5)
     np.testing.assert_array_equal(c2[:2], c[:2])
     np.testing.assert_array_equal(r2[:2], r[:2])
     assert v == pytest.approx(cg.iou(c2, r2), abs=1e-12)  # the exact IoU, not the smoothed one

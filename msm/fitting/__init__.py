@@ -45,6 +45,7 @@ __all__ = ["fit", "FitReport", "METHODS", "METRICS"]
 METHODS = ("auto", "axial", "greedy", "optimize")
 METRICS = ("iou", "volume", "mean_distance", "hausdorff", "inertia")
 DEFAULT_DENSITY = 801.0  # kg/m^3, apple flesh (msm.materials.LIBRARY["apple"])
+MANY = 30  # more balls than this: smoothed rims in the exact-IoU refinement, small births, a long polish
 
 
 @dataclass
@@ -182,10 +183,7 @@ class _Fitter:
         self.wide_iters = 30  # the wide soft-loss stage; 40 gains 2e-4 of mean IoU for 40% more time
         self.fine_iters = 60 if n_hint <= 30 else (100 if n_hint < 80 else 150)
         self.revive_rounds = 1 if n_hint <= 30 else 4  # each round stops the loop unless it gains
-        # many balls: the refinement sees smoothed rims (its steps stall on the noise of exact chords
-        # there) and ends with a long polish; few balls do better with the exact chords, and fast
-        self.rim = 0.0 if n_hint <= 30 else 0.5
-        self.polish_iters = 0 if n_hint <= 30 else 600
+        self.polish_iters = 600  # the final refinement of more than MANY balls
 
     def greedy(self, n):
         from .methods import greedy_order
@@ -222,8 +220,7 @@ class _Fitter:
 
         key = "fine" if fine else "coarse"
         if key not in self._columns_by:
-            self._columns_by[key] = (ColumnGrid(self.solid, columns=self.fine_columns, rim=self.rim) if fine
-                                     else ColumnGrid(self.solid, columns=100))
+            self._columns_by[key] = ColumnGrid(self.solid, columns=self.fine_columns if fine else 100)
         return self._columns_by[key]
 
     def fit(self, n):
@@ -257,35 +254,26 @@ class _Fitter:
     def _auto(self, n):
         """Several starts, the best optimised on the voxel grids, then finished on the exact column IoU.
 
-        Starts: greedy set cover, inscribed balls on the long axis, Favier's
-        axial layout, k-means of the inside, and the fit for ``n - 1`` (when
-        known) plus a ball in the largest uncovered region.  Each gets the
-        wide stage of the soft loss on the coarse voxel grid (forgiving
-        basins), the best two the narrow stage; all are scored by the exact
-        column IoU.  The balls that add least are moved to the largest
-        uncovered regions while that helps.  The winner and the plain greedy
-        start get the wide stage on the fine voxel grid, the better the
-        narrow stage, and then L-BFGS on the exact column IoU
-        (:meth:`~msm.fitting.methods.ColumnGrid.refine`); the best start as
-        placed (an exact layout, such as the medial balls of a spheroid, can
-        be finer than the voxels resolve) is refined the same way and kept
-        if better.  Finally balls that add nothing (buried, or shrunk to
-        nothing, where the gradient is zero) are born again under the
-        largest surface errors (:func:`~msm.fitting.methods.place_on_errors`),
-        or else moved to the largest uncovered regions, and the fit refined
-        again, while that helps.
+        Four stages, each a method: :meth:`_starts` (the layouts to try),
+        :meth:`_coarse_stage` (all of them on the coarse voxel grid, the
+        best kept), :meth:`_fine_stage` (the winner on the fine voxel grid,
+        then L-BFGS on the exact column IoU) and :meth:`_revive` (balls that
+        add nothing born again).
         Returns fine-grid voxel centres, radii and the winning start's name.
         """
-        from .methods import (axial_medial, axial_start, greedy_order, kmeans_start, optimize,
-                              place_on_errors, relocate_weakest)
+        starts = self._starts(n)
+        raw, (v, name, c, r) = self._coarse_stage(n, starts)
+        cw, rw, v1, name = self._fine_stage(n, v, name, c, r, raw)
+        cw, rw, name = self._revive(n, cw, rw, v1, name)
+        return (*self.grid.to_voxels(cw, rw), name)
 
-        g, gc, cg = self.grid, self.coarse(), self.columns()
-        smp_c = gc.samples()
-        quick = ((1.0, self.wide_iters), (0.4, 40))
+    def _starts(self, n):
+        """Layouts of ``n`` balls on the coarse grid, by name: greedy set cover, inscribed balls on the
+        long axis, Favier's axial layout, k-means of the inside, and the fit for ``n - 1`` (when known)
+        plus a ball in the largest uncovered region."""
+        from .methods import axial_medial, axial_start, greedy_order, kmeans_start, relocate_weakest
 
-        def score(c, r):
-            return cg.iou(*gc.to_world(c, r))
-
+        g, gc = self.grid, self.coarse()
         starts = {}
         gc_greedy = greedy_order(gc, n) if gc is not g else self.greedy(n)
         if len(gc_greedy[1]) == n:
@@ -300,10 +288,27 @@ class _Fitter:
             cp = np.vstack([cp, cp[:1]])
             rp = np.concatenate([rp, [0.0]])
             starts[f"fit for n={n - 1} plus a ball"] = relocate_weakest(gc, cp, rp, np.r_[np.ones(n - 1), -1.0], k=1)
-        # the best start as it is (an exact layout such as the medial balls of a spheroid can be
-        # better than the voxel grids resolve), polished at the end beside the optimised winner
+        return starts
+
+    def _coarse_stage(self, n, starts):
+        """Each start gets the wide stage of the soft loss on the coarse voxel grid (forgiving basins),
+        the best two the narrow stage, all scored by the exact column IoU; then the balls that add
+        least are moved to the largest uncovered regions while that helps.
+
+        Returns the best start as placed and the winner, each ``(IoU, name, centres, radii)`` (coarse
+        voxels): an exact layout such as the medial balls of a spheroid can be better than the voxel
+        grids resolve, so the fine stage polishes it too.
+        """
+        from .methods import optimize, relocate_weakest
+
+        gc, cg = self.coarse(), self.columns()
+        smp_c = gc.samples()
+        quick = ((1.0, self.wide_iters), (0.4, 40))
+
+        def score(c, r):
+            return cg.iou(*gc.to_world(c, r))
+
         raw = max(((score(c0, r0), name, c0, r0) for name, (c0, r0) in starts.items()), key=lambda x: x[0])
-        # the wide stage for every start, the narrow one for the best two
         cands = []
         for name, (c0, r0) in starts.items():
             c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[:1])
@@ -314,9 +319,8 @@ class _Fitter:
             c1, r1 = optimize(gc, c0, r0, samples=smp_c, stages=quick[1:])
             cands[k] = (score(c1, r1), name, c1, r1)
         cands.sort(key=lambda x: -x[0])
-        # move the weakest balls (buried ones add nothing) to the largest uncovered regions
         v, name, c, r = cands[0]
-        for _ in range(2 if n >= 2 else 0):
+        for _ in range(2 if n >= 2 else 0):  # buried balls add nothing: move the weakest
             con = cg.contributions(*gc.to_world(c, r))
             c1, r1 = relocate_weakest(gc, c, r, con, k=max(1, n // 10))
             c1, r1 = optimize(gc, c1, r1, samples=smp_c, stages=quick)
@@ -326,31 +330,53 @@ class _Fitter:
             v, c, r = v1, c1, r1
             if " + moves" not in name:
                 name += " + moves"
-        # the coarse winner and the plain greedy start, each optimised on the fine grid, then polished
+        return raw, (v, name, c, r)
+
+    def _fine_stage(self, n, v, name, c, r, raw):
+        """The coarse winner and the plain greedy start get the wide stage on the fine voxel grid, the
+        better the narrow stage and then L-BFGS on the exact column IoU
+        (:meth:`~msm.fitting.methods.ColumnGrid.refine`); the best start as placed is refined the
+        same way when it was about as good, and kept if better.
+
+        Returns world centres, radii, the column IoU and the name.
+        """
+        from .methods import optimize
+
+        g, gc, cols = self.grid, self.coarse(), self.columns(fine=True)
         fine = [(name, *g.to_voxels(*gc.to_world(c, r))), ("greedy", *self.greedy(n))]
-        cols = self.columns(fine=True)
         wide, narrow = ((1.0, self.wide_iters),), ((0.3, 50),)
         best = None
-        for name, c0, r0 in fine:  # the wide stage for both, the narrow stage and the polish for the better
+        for label, c0, r0 in fine:
             c1, r1 = optimize(g, c0, r0, samples=self.samples(), stages=wide)
             v1 = cols.iou(*g.to_world(c1, r1))
             if best is None or v1 > best[0]:
-                best = (v1, c1, r1, name)
+                best = (v1, c1, r1, label)
         c1, r1 = optimize(g, best[1], best[2], samples=self.samples(), stages=narrow)
-        cw, rw, v1 = cols.refine(*g.to_world(c1, r1), iters=self.fine_iters)
+        rim = 0.5 if n > MANY else 0.0
+        cw, rw, v1 = cols.refine(*g.to_world(c1, r1), iters=self.fine_iters, rim=rim)
         name = best[3]
         if raw[0] >= v - 0.005:  # only a start about as good as placed as optimised can win
-            cw2, rw2, v2 = cols.refine(*gc.to_world(raw[2], raw[3]), iters=self.fine_iters)
+            cw2, rw2, v2 = cols.refine(*gc.to_world(raw[2], raw[3]), iters=self.fine_iters, rim=rim)
             if v2 > v1:
                 cw, rw, v1, name = cw2, rw2, v2, f"{raw[1]} (as placed)"
-        # balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
-        # refinement cannot bring them back) are born again under the largest surface errors and
-        # refined again, while that helps.  Few balls: born large, the others shrunk a little, or
-        # else moved to the largest uncovered regions.  Many balls: born small (a tenth of the
-        # median radius), each settled with the others held (a newborn refined with the rest
-        # is soon buried again), then all refined; and a long final refinement (the exact IoU
-        # of many balls climbs for hundreds of steps).
-        many = n > 30
+        return cw, rw, v1, name
+
+    def _revive(self, n, cw, rw, v1, name):
+        """Balls that add nothing (buried, or shrunk to nothing: their gradient is zero, so the
+        refinement cannot bring them back) are born again under the largest surface errors
+        (:func:`~msm.fitting.methods.place_on_errors`) and the fit refined again, while that helps.
+
+        Few balls: born large, the others shrunk a little, or else moved to the largest uncovered
+        regions.  More than ``MANY``: born small (a tenth of the median radius) and settled with the
+        others held (a newborn refined with the rest is soon buried again), then all refined on
+        smoothed rims; and a long final refinement (the exact IoU of many balls climbs for hundreds
+        of steps).  Returns world centres, radii and the name.
+        """
+        from .methods import place_on_errors, relocate_weakest
+
+        g, cols = self.grid, self.columns(fine=True)
+        many = n > MANY
+        rim = 0.5 if many else 0.0
         for _ in range(self.revive_rounds):
             con = cols.contributions(cw, rw)
             dead = np.flatnonzero(con <= 1e-5 * v1)
@@ -359,12 +385,12 @@ class _Fitter:
             cv, rv = g.to_voxels(cw, rw)
             if many:
                 cb, rb = g.to_world(*place_on_errors(g, cv, rv, dead, shrink=1.0, rho_frac=0.1))
-                moves = (lambda: cols.refine(cb, rb, iters=40, free=dead)[:2],)
+                moves = (lambda: cols.refine(cb, rb, iters=40, free=dead, rim=rim)[:2],)
             else:
                 moves = (lambda: g.to_world(*place_on_errors(g, cv, rv, dead)),
                          lambda: g.to_world(*relocate_weakest(g, cv, rv, con, k=min(len(dead), max(1, n // 4)))))
             for move in moves:
-                cw2, rw2, v2 = cols.refine(*move(), iters=self.fine_iters)
+                cw2, rw2, v2 = cols.refine(*move(), iters=self.fine_iters, rim=rim)
                 if v2 > v1:
                     break
             if v2 <= v1:
@@ -372,12 +398,11 @@ class _Fitter:
             cw, rw, v1 = cw2, rw2, v2
             if " + revived" not in name:
                 name += " + revived"
-        if self.polish_iters:
-            cw2, rw2, v2 = cols.refine(cw, rw, iters=self.polish_iters)
+        if many:
+            cw2, rw2, v2 = cols.refine(cw, rw, iters=self.polish_iters, rim=rim)
             if v2 > v1:
-                cw, rw, v1 = cw2, rw2, v2
-        c, r = g.to_voxels(cw, rw)
-        return c, r, name
+                cw, rw = cw2, rw2
+        return cw, rw, name
 
 
 def _park_buried(cols, cw, rw):

@@ -419,15 +419,9 @@ class ColumnGrid:
         Columns across the larger horizontal extent.
     margin : float
         Extra room around the shape's box (fraction of its extent) that balls may grow into.
-    rim : float
-        The ball rims :meth:`refine` sees: 0 for exact chords (and the
-        gradient of the continuous volume), > 0 for rims smoothed over
-        ``q < rim r h`` (a function with its exact gradient; see
-        :func:`~msm.fitting._kernels.column_iou_grad`).  :meth:`iou` and
-        :meth:`contributions` are always exact.
     """
 
-    def __init__(self, solid, columns=160, margin=0.15, rim=0.0):
+    def __init__(self, solid, columns=160, margin=0.15):
         from .solid import _JX, _JY
 
         blo, bhi = solid.bounds
@@ -440,7 +434,6 @@ class ColumnGrid:
         self.nx = int(np.ceil(ext[0] / h)) + 2 * pad
         self.ny = int(np.ceil(ext[1] / h)) + 2 * pad
         self.solid = solid
-        self.rim = float(rim)
         self.start, self.z = K.column_hits(solid.tris, self.x0, self.y0, h, self.nx, self.ny)
 
     def fits(self, centers, radii):
@@ -470,16 +463,21 @@ class ColumnGrid:
         vs, vu, vi, uu, ui = K.column_unique(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny, c, r)
         return vi / (vs + vu - vi) - (vi - ui) / (vs + vu - uu - vi + ui)
 
-    def value_and_grad(self, x, n):
-        """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)``."""
+    def value_and_grad(self, x, n, rim=0.0):
+        """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)``.
+
+        ``rim``: 0 for exact chords (and the gradient of the continuous
+        volume), > 0 for rims smoothed over ``q < rim r h`` (a function with
+        its exact gradient; see :func:`~msm.fitting._kernels.column_iou_grad`).
+        """
         c = x[: 3 * n].reshape(n, 3)
         vs, vu, vi, gu, gi = K.column_iou_grad(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny,
-                                               np.ascontiguousarray(c), np.ascontiguousarray(x[3 * n:]), self.rim)
+                                               np.ascontiguousarray(c), np.ascontiguousarray(x[3 * n:]), float(rim))
         d = vs + vu - vi
         g = (gi * (vs + vu) - vi * gu) / (d * d)  # d(vi / d)
         return -vi / d, -np.concatenate([g[:, :3].reshape(-1), g[:, 3]])
 
-    def refine(self, centers, radii, *, iters=150, memory=12, rmin=None, ftol=1e-7, free=None):
+    def refine(self, centers, radii, *, iters=150, memory=12, rmin=None, ftol=1e-7, free=None, rim=0.0):
         """Maximise the exact column IoU by L-BFGS (see :func:`~msm.fitting._kernels.column_iou_grad`).
 
         The column IoU is piecewise smooth (it has kinks where a column enters
@@ -487,7 +485,9 @@ class ColumnGrid:
         (Armijo) rather than a Wolfe line search, and the curvature memory is
         dropped when a step fails.  Stops after ``iters`` steps, or when five
         steps in a row gain less than ``ftol`` (relative).  With ``free`` (ball
-        indices) only those balls move.
+        indices) only those balls move.  ``rim > 0`` steps on smoothed rims
+        (see :meth:`value_and_grad`): for many balls, whose steps stall on
+        the noise of the exact chords.
 
         Returns centres (n, 3), radii (n,) and the (exact) column IoU; the input is not modified.
         """
@@ -507,7 +507,7 @@ class ColumnGrid:
             move[3 * n + free] = 1.0
 
         def value_and_grad(x):
-            f, g = self.value_and_grad(x, n)
+            f, g = self.value_and_grad(x, n, rim)
             return f, g * move
 
         f, g = value_and_grad(x)
@@ -554,4 +554,4 @@ class ColumnGrid:
             if stall >= 5:
                 break
         c, r = x[: 3 * n].reshape(n, 3), x[3 * n:]
-        return c, r, (-float(f) if self.rim == 0.0 else self.iou(c, r))
+        return c, r, (-float(f) if rim == 0.0 else self.iou(c, r))
