@@ -177,13 +177,14 @@ class _Fitter:
         self.target_voxels = int(target_voxels)
         self._coarse = None
         self._columns_by = {}
-        # the fine refinement: more columns and steps for many balls (balls of a few columns lose accuracy)
-        self.fine_columns = 160 if n_hint <= 30 else 220
+        # the fine refinement: 160 columns across, more steps for many balls (220 columns at N = 100
+        # cost twice the time of 160 and gain less than the longer polish that time buys)
+        self.fine_columns = 160
         self.keep_starts = 2
         self.wide_iters = 30  # the wide soft-loss stage; 40 gains 2e-4 of mean IoU for 40% more time
         self.fine_iters = 60 if n_hint <= 30 else (100 if n_hint < 80 else 150)
         self.revive_rounds = 1 if n_hint <= 30 else 4  # each round stops the loop unless it gains
-        self.polish_iters = 600  # the final refinement of more than MANY balls
+        self.polish_iters = 1200  # the final refinement of more than MANY balls (it stops when it stalls)
 
     def greedy(self, n):
         from .methods import greedy_order
