@@ -300,8 +300,8 @@ def place_on_errors(grid: FitGrid, centers_v, radii_v, which, shrink=0.93, rho_f
 
     A ball buried in the union has no gradient, and neither would a new
     ball inscribed where the union already covers: so each ball of
-    ``which`` is placed, in turn, as an inscribed ball at depth ``rho`` (0.7
-    times the median radius of the others) under the densest error of the
+    ``which`` is placed, in turn, as an inscribed ball at depth ``rho``
+    (``rho_frac`` times the median radius of the others) under the densest error of the
     others' union in the surface band (inside not covered, or covered
     outside; Gaussian density of width ``0.7 rho``), no two within
     ``2 rho``; the other balls shrink by ``shrink`` so that the new ones
