@@ -124,6 +124,18 @@ def test_column_grid_iou_and_gradient_refinement_recover_a_sphere():
     assert v > 0.99
 
 
+def _central(volumes, c, r, s, d, step):
+    """Central difference of ``volumes(centres, radii)`` in coordinate ``d`` (3: the radius) of ball ``s``."""
+    cp, cm, rp, rm = c.copy(), c.copy(), r.copy(), r.copy()
+    if d < 3:
+        cp[s, d] += step
+        cm[s, d] -= step
+    else:
+        rp[s] += step
+        rm[s] -= step
+    return (np.asarray(volumes(cp, rp)) - np.asarray(volumes(cm, rm))) / (2 * step)
+
+
 def test_column_gradient_matches_the_analytic_derivatives_and_finite_differences():
     from msm.fitting.methods import ColumnGrid
 
@@ -144,20 +156,10 @@ def test_column_gradient_matches_the_analytic_derivatives_and_finite_differences
     _, _, _, gu, gi = K.column_iou_grad(*args, c, r)
     step = 4 * cg.h
     for s, d in [(0, 0), (1, 2), (2, 3), (5, 1)]:
-        cp, cm, rp, rm = c.copy(), c.copy(), r.copy(), r.copy()
-        if d < 3:
-            cp[s, d] += step
-            cm[s, d] -= step
-        else:
-            rp[s] += step
-            rm[s] -= step
-        fp = K.column_overlap(*args, cp, rp)
-        fm = K.column_overlap(*args, cm, rm)
-        fd = (fp - fm) / (2 * step)
+        fd = _central(lambda c_, r_: K.column_overlap(*args, c_, r_), c, r, s, d, step)
         scale = 4 * np.pi * r[s] ** 2
         assert gu[s, d] == pytest.approx(fd[1], abs=0.06 * scale)
         assert gi[s, d] == pytest.approx(fd[2], abs=0.06 * scale)
-
 
 
 def test_smooth_rim_gradient_is_the_derivative_of_its_own_column_volumes():
@@ -174,18 +176,10 @@ def test_smooth_rim_gradient_is_the_derivative_of_its_own_column_volumes():
     step = 1e-3 * cg.h  # far below a column: the exact chords' sum is dominated by its rim columns here
     for s in range(8):
         for d in range(4):
-            cp, cm, rp, rm = c.copy(), c.copy(), r.copy(), r.copy()
-            if d < 3:
-                cp[s, d] += step
-                cm[s, d] -= step
-            else:
-                rp[s] += step
-                rm[s] -= step
-            fp = K.column_iou_grad(*args, cp, rp, 0.5)
-            fm = K.column_iou_grad(*args, cm, rm, 0.5)
+            fd = _central(lambda c_, r_: np.array(K.column_iou_grad(*args, c_, r_, 0.5)[1:3]), c, r, s, d, step)
             scale = 4 * np.pi * r[s] ** 2
-            assert gu[s, d] == pytest.approx((fp[1] - fm[1]) / (2 * step), abs=0.01 * scale)
-            assert gi[s, d] == pytest.approx((fp[2] - fm[2]) / (2 * step), abs=0.01 * scale)
+            assert gu[s, d] == pytest.approx(fd[0], abs=0.01 * scale)
+            assert gi[s, d] == pytest.approx(fd[1], abs=0.01 * scale)
     # the smoothing takes (pi / 6) wc^3, wc^2 = 0.5 r h, from a lone ball: in the integral; the rim
     # band is a quarter of a column wide, so the columns sample it unevenly
     one_c, one_r = np.zeros((1, 3)), np.array([0.012])
