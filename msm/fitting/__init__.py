@@ -400,7 +400,7 @@ class _Fitter:
             if " + revived" not in name:
                 name += " + revived"
         if many:
-            cw2, rw2, v2 = cols.refine(cw, rw, iters=self.polish_iters, rim=rim)
+            cw2, rw2, v2 = cols.refine(cw, rw, iters=self.polish_iters, rim=rim, memory=50)  # 12: slower to climb
             if v2 > v1:
                 cw, rw = cw2, rw2
         return cw, rw, name
