@@ -369,8 +369,8 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
 
     The points come in blocks: block ``b`` holds points
     ``bstart[b]:bstart[b + 1]``, all within ``brad[b]`` of ``bcen[b]``.  A
-    ball whose distance can exceed no point's minimum in the block is
-    skipped there, and a block wholly deeper than ``6 eps`` inside or
+    ball that cannot be the nearest to any point of the block is skipped
+    there, and a block wholly deeper than ``6 eps`` inside or
     outside the union adds its constant without a look at its points, so the
     result is that of the plain loop over all points and balls (one block of
     radius ``inf`` is that loop).
