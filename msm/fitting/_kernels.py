@@ -228,6 +228,16 @@ def column_voxel_counts(start, z, x0, y0, h, nx, ny, z0, centers, radii):
 
 
 @njit
+def _ball_d2(params, n, i, x, y, z, rmin):
+    """Squared distance from ``(x, y, z)`` to the centre of ball ``i`` of packed ``params``, and its radius (at least ``rmin``)."""
+    dx = x - params[3 * i]
+    dy = y - params[3 * i + 1]
+    dz = z - params[3 * i + 2]
+    r = params[3 * n + i]
+    return dx * dx + dy * dy + dz * dz, (r if r >= rmin else rmin)
+
+
+@njit
 def soft_union_loss(params, pts, target, weight, eps, rmin):
     """Soft symmetric-difference loss of a union of balls against a target.
 
@@ -272,13 +282,7 @@ def soft_union_loss(params, pts, target, weight, eps, rmin):
         m = 0
         saturated = False
         for i in range(n):
-            dx = x - params[3 * i]
-            dy = y - params[3 * i + 1]
-            dz = zz - params[3 * i + 2]
-            r = params[3 * n + i]
-            if r < rmin:
-                r = rmin
-            d2 = dx * dx + dy * dy + dz * dz
+            d2, r = _ball_d2(params, n, i, x, y, zz, rmin)
             rc = r + cut
             if d2 > rc * rc:
                 continue
@@ -388,13 +392,8 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
         up = np.inf
         low = np.inf
         for i in range(n):
-            r = params[3 * n + i]
-            if r < rmin:
-                r = rmin
-            dx = bcen[b, 0] - params[3 * i]
-            dy = bcen[b, 1] - params[3 * i + 1]
-            dz = bcen[b, 2] - params[3 * i + 2]
-            sd = np.sqrt(dx * dx + dy * dy + dz * dz) - r
+            d2, r = _ball_d2(params, n, i, bcen[b, 0], bcen[b, 1], bcen[b, 2], rmin)
+            sd = np.sqrt(d2) - r
             lo[i] = sd - rho
             if sd + rho < up:
                 up = sd + rho  # no point of the block is farther than this from the union
@@ -425,13 +424,7 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
             bd = 0.0
             for a in range(m):
                 i = cand[a]
-                dx = x - params[3 * i]
-                dy = y - params[3 * i + 1]
-                dz = zz - params[3 * i + 2]
-                r = params[3 * n + i]
-                if r < rmin:
-                    r = rmin
-                d2 = dx * dx + dy * dy + dz * dz
+                d2, r = _ball_d2(params, n, i, x, y, zz, rmin)
                 # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
                 lim = best + r
                 if lim > 0.0 and d2 >= lim * lim:
