@@ -1134,18 +1134,22 @@ def _worst(bstat):
 # nothing (numba refuses to compile an allocation without NRT) and its callers own every
 # array it sees, so the counts guard nothing here.
 @njit(_nrt=False)
-def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt, law, gravity, skin,
-                max_overlap_frac, gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd,
-                pairsd, books, recs, curvd, record_contacts, skip_far, ref_normal, motd, evd, sld):
-    """Pass 1 (``phase`` 0) and pass 3 of bodies ``b0:b1``: the bodies without pairs in
-    phase 0, those with pairs in phase 1.  One call per chunk of bodies and step (the
-    tuples are unpacked once per call, never per body), for step ``s0`` (time
-    ``t0 + (s0 + 1) dt``), recording when ``countdown`` is 1.  ``n_inner`` > 1 (only
-    without sphere pairs, so without phase 1): that many steps in this call, with the
-    end-of-step bookkeeping here (one unpacking of the tuples per call instead of one
-    per step: the cost of a whole step of a single body).  Returns (status, steps
-    done, frames recorded, countdown); with ``n_inner`` = 1 the caller does the
-    bookkeeping and only the frames count of the call's end matters.
+def _body_range(b0, b1, border, phase0, blocked, own_end, t0, s0, n_inner, countdown, stride, rec_time, dt, law,
+                gravity, skin, max_overlap_frac, gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd,
+                pairsd, books, recs, curvd, record_contacts, skip_far, ref_normal, motd, evd, sld, blk):
+    """Pass 1 (``phase0`` 0) or pass 3 (1) of bodies ``border[b0:b1]`` (an index array): the
+    bodies without pairs in phase 0 (pass 3 right after their pass 1), those with pairs in
+    phase 1; or, ``blocked``, the whole step of every body and pair in the order of the
+    schedule ``blk`` (:func:`msm.dem.scene_run.schedule`: ``seq_body[i]`` takes its phase
+    ``seq_phase[i]`` once the pairs ``pair_id[:seq_pairs[i]]`` are done; ``b0``, ``b1``,
+    ``border`` and ``phase0`` unused), each block's rows in the cache from pass 1 to pass 3.
+    For step ``s0`` (time ``t0 + (s0 + 1) dt``), recording when ``countdown`` is 1, and
+    ``n_inner`` steps in one call (the tuples are unpacked once per call, never per body
+    or step: an unpacking costs about a whole step of one body).  ``own_end``: the moving
+    surfaces' pose of each step and the end-of-step bookkeeping are done here (the serial
+    kernel), else by the caller (the parallel kernel's chunks, ``n_inner`` 1).  Returns
+    (status, steps done, frames recorded, countdown); without ``own_end`` only the frames
+    count of the call's end matters.
 
     ``motd`` (has_motion, pl_tab, pl_vel, work_total, rec_work, msh_vel, feat_surf, msh_moving,
     msh_tab, msh_pose, msh_c, sph_xm): moving
@@ -1179,7 +1183,7 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
     sph_first, sph_off, sph_rad, sph_x, sph_d, sph_force, sph_point = spheres
     pl_point, pl_normal, pl_mat, shear_pl, pl_near = planes
     mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, mscr = meshd
-    pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj = pairsd
+    pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj, pair_shear = pairsd
     bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref = books
     (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss,
      rec_sforce, rec_spoint) = recs
@@ -1191,14 +1195,29 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
     sl_on, asleep, sl_wake, quiet, sleep_v2, sl_n, busy, rec_v2, rec_ctl = sld
     ev_on = ev_par[1] != 0.0  # contact events kept (msm.dem.events)
     P = pl_point.shape[0]
+    pair_id, seq_body, seq_phase, seq_pairs = blk[1], blk[2], blk[3], blk[4]
+    lo, hi = (0, seq_body.shape[0]) if blocked else (b0, b1)
+    phase = phase0
     for it in range(n_inner):
         t = t0 + (s0 + it + 1) * dt
         record = countdown == 1
-        if has_motion and n_inner > 1:
+        if has_motion and own_end:
             _move_planes(s0 + it, pl_tab, pl_point, pl_normal, pl_vel)
             if msh_moving:
                 _move_mesh(s0 + it, msh_tab, msh_pose)
-        for b in range(b0, b1):
+        pk = 0
+        for bi in range(lo, hi):
+            if blocked:
+                b = seq_body[bi]
+                phase = seq_phase[bi]
+                while pk < seq_pairs[bi]:  # ---- pass 2 of the pairs this body's pass waits for
+                    k = pair_id[pk]
+                    pk += 1
+                    if asleep[sph_body[pairs[k, 0]]] == 0 or asleep[sph_body[pairs[k, 1]]] == 0:
+                        pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
+                                    inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q)
+            else:
+                b = border[bi]
             if sl_on:  # ---- sleeping bodies (issue 14; see above)
                 if phase == 0:
                     if asleep[b] != 0 and sl_wake[b] != 0:
@@ -1613,7 +1632,7 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
                         diss_total, pe_ref, sph_first, sph_force, sph_point, rec_pos, rec_quat, rec_vel,
                         rec_w, rec_fn, rec_ft, rec_def, rec_ke, rec_el, rec_pe, rec_diss, rec_sforce,
                         rec_spoint, record_contacts)
-        if n_inner > 1:
+        if own_end:
             nrec, countdown, worst = _end_step(record, t, rec_time, nrec, countdown, stride, bstat, busy, rec_ctl)
             if worst != OK:
                 return worst, it + 1, nrec, countdown
@@ -1624,11 +1643,13 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
 # the force of a pair out of contact (pass 2 of a pile of 20-sphere apples: 103 -> 13 ns per pair
 # with pair_forces inlined, benchmarks/bench_vibration.py)
 @njit(_nrt=False)
-def _pair_range(k0, k1, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
+def _pair_range(k0, k1, porder, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
                 inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q, asleep):
-    """Pass 2 for pairs ``k0:k1`` (a pair of two sleeping bodies is not evaluated: its slots
-    and spring keep their values)."""
-    for k in range(k0, k1):
+    """Pass 2 for pairs ``porder[k0:k1]`` (an index array: the identity, or a block's pairs
+    of the pass schedule; a pair of two sleeping bodies is not evaluated: its slots and
+    spring keep their values)."""
+    for kk in range(k0, k1):
+        k = porder[kk]
         if asleep[sph_body[pairs[k, 0]]] != 0 and asleep[sph_body[pairs[k, 1]]] != 0:
             continue
         pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
@@ -1683,7 +1704,7 @@ def _make_steps(parallel):
               bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref,
               curv_idx, curv, curv_k, curv_state, ev,
               rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
-              rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint, record_contacts, motd, sld):
+              rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint, record_contacts, motd, sld, blk):
         """Advance the scene ``n_steps`` steps of ``dt`` (s) (see the module docstring).
 
         ``n_chunks``: chunks of bodies / pairs per parallel pass (unused serially).
@@ -1718,6 +1739,9 @@ def _make_steps(parallel):
         (has_motion, pl_tab, pl_vel, work_total, rec_work, msh_vel, feat_surf, msh_moving, msh_tab, msh_pose,
          msh_c, sph_xm) = motd
         ev0, ev1, ev2, ev3, ev4, ev5, ev6, ev7, ev8 = ev
+        blk0, blk1, blk2, blk3, blk4 = blk
+        body_id, pair_id = blk0, blk1  # (the chunks take bodies and pairs in the schedule's order)
+        off = B < 0  # chunks of one pass, the caller's end of step (a run-time boolean, as the serial call's)
         nch = n_chunks if parallel else 1
         nb = min(B, nch)
         npc = min(NPR, nch)
@@ -1735,7 +1759,7 @@ def _make_steps(parallel):
             for phase in range(2 if NPR > 0 else 1):
                 if phase == 1:
                     for c in loop(npc):
-                        _pair_range(c * NPR // npc, (c + 1) * NPR // npc, law, dt, pairs, sph_body,
+                        _pair_range(c * NPR // npc, (c + 1) * NPR // npc, pair_id, law, dt, pairs, sph_body,
                                     body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm, inv_mass,
                                     inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q, sld[1])
                 for c in loop(nb):
@@ -1748,7 +1772,7 @@ def _make_steps(parallel):
                     meshd = ((m_v, m_f, m_fn, m_fe, m_en, m_vn, m_tol, m_glo, m_gp, m_gn, m_cs, m_ct, m_tlo,
                               m_thi), feat_mat, cand_counts, cand_tris, msh_key, msh_shear,
                              (mscr0, mscr1, mscr2, mscr3, mscr4, mscr5, mscr6))
-                    pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj)
+                    pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj, pair_shear)
                     books = (bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref)
                     recs = (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
                             rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint)
@@ -1756,10 +1780,11 @@ def _make_steps(parallel):
                     motdd = (has_motion, pl_tab, pl_vel, work_total, rec_work, msh_vel, feat_surf, msh_moving,
                              msh_tab, msh_pose, msh_c, sph_xm)
                     evd = (ev0, ev1, ev2, ev3, ev4, ev5, ev6, ev7, ev8)
-                    _body_range(c * B // nb, (c + 1) * B // nb, phase, t0, step, np.int64(1), countdown, stride,
-                                rec_time, dt, law, gravity, skin, max_overlap_frac, gap_steps, nrec, bodies,
-                                spheres, params, planes, has_mesh, meshd, pairsd, books, recs, curvd,
-                                record_contacts, skip_far, ref_normal, motdd, evd, sld)
+                    blkd = (blk0, blk1, blk2, blk3, blk4)
+                    _body_range(c * B // nb, (c + 1) * B // nb, body_id, phase, off, off, t0, step,
+                                np.int64(1), countdown, stride, rec_time, dt, law, gravity, skin, max_overlap_frac,
+                                gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd, pairsd, books,
+                                recs, curvd, record_contacts, skip_far, ref_normal, motdd, evd, sld, blkd)
             nrec, countdown, worst = _end_step(record, t, rec_time, nrec, countdown, stride, bstat, sld[6], sld[8])
             if worst != OK:
                 return worst, step + 1, nrec
@@ -1784,7 +1809,7 @@ def steps_serial(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap
                  bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref,
                  curv_idx, curv, curv_k, curv_state, ev,
                  rec_time, rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
-                 rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint, record_contacts, motd, sld):
+                 rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint, record_contacts, motd, sld, blk):
     """:func:`steps_parallel` on one thread, the same arguments and results: plain loops
     (no parallel region per pass) and the state packed once per call, not per step (each
     packing costs a reference count per array: the cost of a whole step of one body);
@@ -1797,46 +1822,22 @@ def steps_serial(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap
     spheres = (sph_first, sph_off, sph_rad, sph_x, sph_d, sph_force, sph_point)
     planes = (pl_point, pl_normal, pl_mat, shear_pl, pl_near)
     meshd = (mesh, feat_mat, cand_counts, cand_tris, msh_key, msh_shear, mscr)
-    pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj)
+    pairsd = (pairs, pcount, jcount, jlist, pair_q, pair_f, pair_mi, pair_mj, pair_shear)
     books = (bout, bstat, imp_state, impacts, n_impacts, diss_total, pe_ref)
     recs = (rec_pos, rec_quat, rec_vel, rec_w, rec_fn, rec_ft, rec_def, rec_ke,
             rec_el, rec_pe, rec_diss, rec_sforce, rec_spoint)
     curvd = (curv_idx, curv, curv_k, curv_state)
     # int64 (never a literal) at every call of _body_range: one compiled signature, not one per
     # constant (three copies of the engine's largest kernel, ~15 CPU-s of compiling each)
-    zero, one = np.int64(0), np.int64(1)
-    nrec = zero
+    zero = np.int64(0)
     countdown = stride - step0 % stride  # steps until the next recorded frame
-    if NPR == 0:  # no pair pass: every step in one call
-        if motd[0] and n_steps == 1:  # (with n_inner > 1 _body_range moves the surfaces)
-            _move_planes(0, motd[1], pl_point, pl_normal, motd[2])
-            if motd[7]:
-                _move_mesh(0, motd[8], motd[9])
-        status, done, nrec, countdown = _body_range(
-            zero, B, zero, t0, zero, n_steps, countdown, stride, rec_time, dt, law, gravity, skin, max_overlap_frac,
-            gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd, pairsd, books, recs, curvd,
-            record_contacts, skip_far, ref_normal, motd, ev, sld)
-        return status, done, nrec
-    has_motion, pl_tab, pl_vel = motd[0], motd[1], motd[2]
-    msh_moving, msh_tab, msh_pose = motd[7], motd[8], motd[9]
-    for step in range(n_steps):
-        t = t0 + (step + 1) * dt
-        record = countdown == 1
-        if has_motion:
-            _move_planes(step, pl_tab, pl_point, pl_normal, pl_vel)
-            if msh_moving:
-                _move_mesh(step, msh_tab, msh_pose)
-        for phase in range(2):
-            if phase == 1:
-                _pair_range(0, NPR, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred,
-                            Rm, inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q, sld[1])
-            _body_range(zero, B, phase, t0, step, one, countdown, stride, rec_time, dt, law, gravity, skin,
-                        max_overlap_frac, gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd,
-                        pairsd, books, recs, curvd, record_contacts, skip_far, ref_normal, motd, ev, sld)
-        nrec, countdown, worst = _end_step(record, t, rec_time, nrec, countdown, stride, bstat, sld[6], sld[8])
-        if worst != OK:
-            return worst, step + 1, nrec
-    return OK, n_steps, nrec
+    # every step in one call (one unpacking of the tuples); with pairs, the blocked schedule
+    blocked, own_end = NPR > 0, B >= 0  # (run-time booleans: one compiled signature with the parallel call's)
+    status, done, nrec, countdown = _body_range(
+        zero, B, blk[0], zero, blocked, own_end, t0, zero, n_steps, countdown, stride, rec_time, dt, law, gravity,
+        skin, max_overlap_frac, gap_steps, zero, bodies, spheres, params, planes, has_mesh, meshd, pairsd, books,
+        recs, curvd, record_contacts, skip_far, ref_normal, motd, ev, sld, blk)
+    return status, done, nrec
 
 
 @njit
