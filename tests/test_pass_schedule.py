@@ -56,7 +56,7 @@ def one_block():
 
 @pytest.mark.parametrize("order", ["morton", "slab", "index"])
 def test_blocked_schedule_is_bit_identical(order, one_block, monkeypatch):
-    sc0, tr0 = one_block
+    _, tr0 = one_block
     sc, tr = _run(6, order, monkeypatch)  # two clumps a block: many blocks, partners across them
     seq_pairs = sc._state["blk"][4]
     assert len(np.unique(seq_pairs)) >= 8, "the scene should run in many blocks"
@@ -88,8 +88,8 @@ def test_schedule_orders_every_pass_after_what_it_reads():
     pairs = np.unique(np.stack([i[keep], j[keep]], 1), axis=0).astype(np.int32)
     pair_body = np.zeros(B, np.int8)
     pair_body[sph_body[pairs.reshape(-1)]] = 1
-    st = dict(pos=rng.random((B, 3)), reach=np.full(B, 0.02), pairs=pairs, sph_first=sph_first,
-              sph_body=sph_body, pair_body=pair_body)
+    st = {"pos": rng.random((B, 3)), "reach": np.full(B, 0.02), "pairs": pairs, "sph_first": sph_first,
+          "sph_body": sph_body, "pair_body": pair_body}
     bi, bj = sph_body[pairs[:, 0]], sph_body[pairs[:, 1]]
     for order in ("morton", "slab", "index"):
         body_id, pair_id, seq_body, seq_phase, seq_pairs = R.schedule(st, block_spheres=20, order=order)

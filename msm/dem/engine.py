@@ -38,7 +38,11 @@ count).  The step kernel exists twice from one source (:func:`_make_steps`):
    and recording.
 
 A body without sphere pairs does pass 3 right after its pass 1 (it reads no
-other body's rows); only bodies with pairs wait for pass 2.  The hot path
+other body's rows); only bodies with pairs wait for pass 2.  The serial kernel runs a
+scene with pairs block by block (:func:`msm.dem.scene_run.schedule`: bodies in Morton
+order, a block's pass 1, the pairs it completes, the pass 3 of the bodies whose partners
+are all done), so that a block's rows are still in the cache at its pass 3; every pass
+reads what it would read in the order above, so the results are the same bit for bit.  The hot path
 indexes the (B, ...) arrays directly (no array views, no calls with array
 arguments: each would cost atomic reference counts per body and step).
 
