@@ -108,7 +108,7 @@ def test_a_module_built_from_other_sources_is_not_used(monkeypatch):
     """An edited engine (or fitting kernel) must not run the old physics built into the module."""
     if aot.aot_module() is None:
         pytest.skip(f"the ahead-of-time module is not used here: {aot.why_not()}")
-    assert len(tuple(aot.aot_module().info())) == 4
+    assert len(tuple(aot.aot_module().info())) == 5
     monkeypatch.setitem(aot._state, "why", aot.why_not())  # restored with "mod" for the next tests
     monkeypatch.delitem(aot._state, "mod")
     code = aot._source_code()
@@ -222,3 +222,181 @@ def test_a_fitting_kernel_called_with_other_types_takes_the_jit_path():
         checked(4, 4, 4, c.astype(np.float32), r)
     checked(4, 4, 4, c, r)
     assert calls == ["aot", "jit", "aot"] and (checked.calls, checked.misses) == (2, 1)
+
+
+def _real_arguments():
+    """The arguments the Python layer hands the step kernel in a drop (plain, and recording its
+    contacts) and a two-body scene (the kernel is not run)."""
+    import warnings
+
+    import msm
+    from msm.dem import engine as E
+    from msm.dem.scene import Scene
+
+    seen = []
+
+    class _Stop(Exception):
+        pass
+
+    def fake(*args):
+        seen.append(args)
+        raise _Stop
+
+    saved, E.steps_serial = E.steps_serial, fake
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            body = msm.MultiSphere.sphere(0.035, mass=0.2)
+            for kw in ({"surface": "rigid"}, {"surface": "steel", "record_contacts": True}):
+                with pytest.raises(_Stop):
+                    msm.drop(body, 0.05, duration=0.05, **kw)
+            sc = Scene(contact="hertz_tsuji")
+            sc.add_plane(material="rigid")
+            sc.add_body(body, (0.0, 0.0, 0.05))
+            sc.add_body(body, np.array([0.0, 0.0, 0.12]))
+            with pytest.raises(_Stop):
+                sc.run(0.01, threads=1)
+    finally:
+        E.steps_serial = saved
+    assert len(seen) == 3
+    return seen
+
+
+def _variants(a):
+    """Values of another numba type than ``a``'s (a changed dtype, layout, writability, kind)."""
+    if isinstance(a, np.ndarray):
+        with np.errstate(all="ignore"):
+            return _array_variants(a)
+    return _other_variants(a)
+
+
+def _array_variants(a):
+    out = [a.astype(np.float32 if a.dtype != np.float32 else np.float64), a.astype(np.int32),
+           a[None], np.array(a, order="F") if a.ndim > 1 and min(a.shape) > 1 else None,
+           np.repeat(a, 2, axis=-1)[..., ::2] if a.shape[-1] > 0 and a.ndim > 0 else None,
+           list(a[:2]) if a.ndim == 1 else None, float(a.flat[0]) if a.size else None]
+    ro = a.copy()
+    ro.flags.writeable = False
+    out.append(ro)
+    return [v for v in out if v is not None]
+
+
+def _other_variants(a):
+    if isinstance(a, tuple):
+        return [a[:-1], a + (a[-1],), list(a)] + [a[:i] + (v,) + a[i + 1:] for i, x in enumerate(a)
+                                                   for v in _variants(x)[:2]]
+    if isinstance(a, (bool, np.bool_)):
+        makers = (int, np.int8, float)
+    elif isinstance(a, (int, np.integer)):
+        makers = (float, np.int32, bool, lambda x: 2**63, lambda x: np.uint64(abs(x)))
+    elif isinstance(a, (float, np.floating)):
+        makers = (lambda x: int(x) if abs(x) < 1e18 else 0, np.float32, lambda x: np.int64(0))
+    else:
+        return []
+    return [m(a) for m in makers]
+
+
+def test_cheap_check_agrees_with_numbas_types():
+    """The per-call check without numba (dtype, dimensions, layout, writability, scalar kinds,
+    tuples): it accepts the arguments a drop and a scene pass, as numba's typeof does, and finds
+    each changed argument another type, as numba does (then numba's typeof decides the call)."""
+    from numba import typeof
+
+    from msm.dem._steps_signature import ARGS
+
+    want = aot.signature_types()
+    cheap = aot._checkers(t for _, t in ARGS)
+    assert cheap is not None and len(cheap) == len(want)
+    n_changed = 0
+    for args in _real_arguments():
+        assert aot.cheap_match(args, cheap) is True
+        assert all(typeof(a) == t for a, t in zip(args, want))
+        for i, (a, t, c) in enumerate(zip(args, want, cheap)):
+            assert c(a) is True, (i, ARGS[i])
+            for v in _variants(a):
+                try:
+                    same = typeof(v) == t
+                except ValueError:  # numba cannot type it (2**63): not the built type either
+                    same = False
+                r = c(v)
+                assert r is not None and r == same, (i, ARGS[i], type(v), getattr(v, "dtype", None), r, same)
+                n_changed += not same
+        assert aot.cheap_match(args[:-1], cheap) is False
+    assert n_changed > 300
+
+
+def test_cheap_check_reads_every_built_signature():
+    """Every stored type text (the step kernel's and the fitting kernels') has a numpy check: the
+    warm paths need no numba to accept their arguments."""
+    from numba import types
+
+    from msm.dem._fitting_signature import KERNELS
+    from msm.dem._steps_signature import ARGS
+
+    texts = [t for _, t in ARGS] + [t for _, sigs in KERNELS.values() for sig in sigs for t in sig]
+    for text in texts:
+        assert aot._checker(text) is not None, text
+    # examples of numba's values for a few types
+    assert aot._checker("int64")(3) and aot._checker("int64")(np.int64(3)) and not aot._checker("int64")(True)
+    assert aot._checker("boolean")(np.bool_(True)) and not aot._checker("boolean")(1)
+    ro = np.zeros((2, 2, 2))
+    ro.flags.writeable = False
+    assert aot._checker("Array(float64, 3, 'C', readonly=True)")(ro)
+    assert aot._checker("float64[:, :, ::1]")(ro) is False
+    assert aot._checker("float64[::1]")(np.zeros(3).view(np.ndarray)) is True
+
+    class Sub(np.ndarray):
+        pass
+
+    assert aot._checker("float64[::1]")(np.zeros(3).view(Sub)) is None  # numba's typeof decides
+    assert aot._checker("float64[:, ::1]")(np.zeros((3, 3), order="F")) is False
+    assert aot._checker("Tuple((int64, float64,))")((1, 2.0)) is True
+    assert aot._checker("UniTuple(int64 x 2)") is None and types.int64 is not None
+
+
+def test_numba_version_and_cpu_without_numba():
+    """The build record's numba version is read from numba's _version.py (no import) as numba
+    itself reports it; the OS's CPU description is read where there is one."""
+    import sys
+
+    import numba
+
+    saved = sys.modules.pop("numba")
+    try:
+        assert aot._numba_version() == numba.__version__
+    finally:
+        sys.modules["numba"] = saved
+    assert aot._numba_version() == numba.__version__
+    assert aot._cpu_id_code() == aot._cpu_id_code()
+    if sys.platform.startswith("linux"):
+        assert aot._cpu_id_code() != 0
+
+
+WARM_DROP = """
+import contextlib, io, sys
+from msm.cli import main
+from msm.dem import aot
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main(['drop', '--sphere', '0.07'])
+    except SystemExit:
+        pass
+print('NUMBA', 'numba' in sys.modules, 'llvmlite' in sys.modules, aot._state.get('cheap_calls', 0))
+"""
+
+
+def test_warm_drop_imports_no_numba():
+    """A warm `msm drop` with the built module in use runs its step kernel from the module (type
+    checked with numpy) and its Python layer without numba: numba is never imported."""
+    import os
+    import subprocess
+    import sys
+
+    if aot.aot_module() is None:
+        pytest.skip(f"the ahead-of-time kernel is not used here: {aot.why_not()}")
+    r = subprocess.run([sys.executable, "-c", WARM_DROP], capture_output=True, text=True, env=dict(os.environ),
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    line = [x for x in r.stdout.splitlines() if x.startswith("NUMBA ")][-1].split()
+    assert line[1:3] == ["False", "False"], r.stdout
+    assert int(line[3]) > 0, r.stdout

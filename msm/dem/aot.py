@@ -80,10 +80,33 @@ def _source_code():
     return c & 0x7FFFFFFF
 
 
-def _numba_version_code():
+def _numba_version():
+    """numba's ``__version__``, read from its ``_version.py`` without importing numba (a warm
+    drop imports no numba; ``importlib.metadata`` takes ~25 ms), else from numba itself."""
+    if "numba" not in sys.modules:
+        import importlib.util
+
+        try:
+            spec = importlib.util.find_spec("numba")
+            path = os.path.join(spec.submodule_search_locations[0], "_version.py")
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+            _, sep, rest = text.partition("version_json = '''")
+            if sep and "'''" in rest:
+                import json
+
+                version = json.loads(rest.split("'''", 1)[0])["version"]
+                if isinstance(version, str) and version:
+                    return version
+        except (ImportError, AttributeError, TypeError, IndexError, OSError, ValueError, KeyError):
+            pass
     import numba
 
-    parts = (numba.__version__.split("+")[0].split(".") + ["0", "0"])[:3]
+    return numba.__version__
+
+
+def _numba_version_code():
+    parts = (_numba_version().split("+")[0].split(".") + ["0", "0"])[:3]
     return int("".join(f"{int(''.join(c for c in p if c.isdigit()) or 0):03d}" for p in parts))
 
 
@@ -140,6 +163,36 @@ def _cpu_code():
     return zlib.crc32(f"{ll.get_host_cpu_name()} {get_host_cpu_features()}".encode()) & 0x7FFFFFFF
 
 
+#: the /proc/cpuinfo fields :func:`_cpu_id_code` reads (what LLVM's host CPU name and features
+#: follow from: the CPU model and its feature flags)
+_CPUINFO_KEYS = ("vendor_id", "cpu family", "model", "model name", "stepping", "flags", "Features",
+                 "CPU implementer", "CPU architecture", "CPU variant", "CPU part", "CPU revision")
+
+
+def _cpu_id_code():
+    """A checksum of the CPU as the OS describes it (Linux's /proc/cpuinfo, first processor: model
+    and feature flags), 0 where there is none: a module whose build recorded the same one is taken
+    for this CPU without :func:`_cpu_code`'s LLVM query (which imports llvmlite and numba, ~0.2 s).
+    Another one (or 0) asks LLVM."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo", "rb") as fh:
+            text = fh.read(65536).decode("utf-8", "replace")
+    except OSError:
+        return 0
+    fields = {}
+    for line in text.split("\n\n", 1)[0].splitlines():
+        k, sep, v = line.partition(":")
+        if sep and k.strip() in _CPUINFO_KEYS:
+            fields[k.strip()] = " ".join(v.split())
+    if "flags" not in fields and "Features" not in fields:
+        return 0
+    key = repr((platform.machine(), sorted(fields.items()), os.environ.get("NUMBA_ENABLE_AVX"),
+                os.environ.get("NUMBA_CPU_NAME"), os.environ.get("NUMBA_CPU_FEATURES")))
+    return (zlib.crc32(key.encode()) & 0x7FFFFFFF) or 1
+
+
 def aot_module():
     """The built module if it is there and was built for this signature, numba and CPU, else None."""
     if "mod" not in _state:
@@ -168,7 +221,12 @@ def _load():
         built = tuple(mod.info())
     except Exception as e:  # noqa: BLE001 (a module of an older layout)
         return None, f"the ahead-of-time kernel has no build record ({e}): reinstall (`pip install -e .`)"
-    want = (_checksum(ARGS), _numba_version_code(), _cpu_code(), _source_code())
+    # (signature, numba version, CPU as LLVM sees it, sources, CPU as the OS describes it): the
+    # last stands for the third when it is the build's (no LLVM query, no numba import)
+    cpu_id = _cpu_id_code()
+    want = (_checksum(ARGS), _numba_version_code(), None, _source_code(), cpu_id)
+    if len(built) == len(want):
+        want = want[:2] + ((built[2] if cpu_id and cpu_id == built[4] else _cpu_code()),) + want[3:4] + built[4:]
     if built != want:
         what = [n for n, a, b in zip(("signature", "numba version", "CPU", "sources (msm/dem, the fitting kernels)"),
                                      built, want) if a != b] if len(built) == len(want) else []
@@ -181,26 +239,185 @@ def serial_kernel():
     """The serial step kernel to call: the ahead-of-time one (type-checked per call) or,
     without it or when ``msm.dem.engine.steps_serial`` was replaced (a benchmark's
     timer), ``msm.dem.engine.steps_serial`` itself."""
-    from numba.core.registry import CPUDispatcher
-
+    from .._jit import is_kernel
     from . import engine as E
 
     jit = E.steps_serial
     mod = aot_module()
-    if (mod is None or not isinstance(jit, CPUDispatcher) or jit.py_func.__module__ != E.__name__
+    if (mod is None or not is_kernel(jit) or jit.py_func.__module__ != E.__name__
             or jit.py_func.__name__ != "steps_serial"):
         return jit
     return _Checked(mod.steps_serial, jit)
 
 
+# ---- the cheap type check: numba's type of an argument, for the types the built kernels take,
+# from numpy's flags (no numba import; numba's typeof decides whatever this cannot)
+
+def _split_top(text):
+    parts, depth, cur = [], 0, []
+    for ch in text:
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    parts.append("".join(cur).strip())
+    return [p for p in parts if p]
+
+
+def _scalar_types():
+    import numpy as np
+
+    # what numba's typeof gives for these (and nothing it gives for other types is ours):
+    # Python's bool / int / float and numpy's scalars by dtype
+    known = {bool, int, float, complex, str, bytes, tuple, list, dict, set, type(None), np.ndarray}
+    known |= {np.dtype(c).type for c in "?bBhHiIlLqQefdgFDG"}
+    return known
+
+
+def _checker(text):
+    """A function ``value -> True | False | None`` for the type ``text`` (:func:`type_text`'s
+    form): True when numba's ``typeof(value)`` is that type, False when it is another one, None
+    when this check cannot tell (a type it does not read, an ndarray subclass, an unaligned
+    array ...).  None for a text it does not read."""
+    import re
+
+    import numpy as np
+
+    known = _state.get("known")
+    if known is None:
+        known = _state["known"] = _scalar_types()
+    text = text.strip()
+
+    def other(v):  # a value that is not of the wanted kind: False where numba's type is known
+        return False if type(v) in known else None
+
+    if text.startswith("Tuple((") and text.endswith("))"):
+        subs = [_checker(p) for p in _split_top(text[len("Tuple(("):-2])]
+        if any(s is None for s in subs):
+            return None
+        n = len(subs)
+
+        def check_tuple(v):
+            if type(v) is not tuple:
+                return None if isinstance(v, tuple) else other(v)  # a named tuple: numba's call
+            if len(v) != n:
+                return False
+            out = True
+            for s, x in zip(subs, v):
+                r = s(x)
+                if r is False:
+                    return False
+                if r is None:
+                    out = None
+            return out
+
+        return check_tuple
+    m = re.fullmatch(r"Array\((\w+), (\d+), '([CFA])', readonly=True\)", text)
+    if m:
+        dname, ndim, layout, mutable = m.group(1), int(m.group(2)), m.group(3), False
+    else:
+        m = re.fullmatch(r"(\w+)\[([:, 1]+)\]", text)
+        if m:
+            dname, mutable = m.group(1), True
+            dims = [d.strip() for d in m.group(2).split(",")]
+            ndim = len(dims)
+            if any(d not in (":", "::1") for d in dims):
+                return None
+            if dims[-1] == "::1" and all(d == ":" for d in dims[:-1]):
+                layout = "C"
+            elif ndim > 1 and dims[0] == "::1" and all(d == ":" for d in dims[1:]):
+                layout = "F"
+            elif all(d == ":" for d in dims):
+                layout = "A"
+            else:
+                return None
+        else:
+            dname = None
+    if dname is not None:  # an array
+        try:
+            dtype = np.dtype("bool" if dname == "boolean" else dname)
+        except TypeError:
+            return None
+        if dtype.kind not in "biuf":
+            return None
+
+        def check_array(v):
+            if type(v) is not np.ndarray:
+                return None if isinstance(v, np.ndarray) else other(v)
+            if v.ndim != ndim or v.dtype != dtype:
+                return False
+            f = v.flags
+            if f.writeable != mutable:
+                return False
+            if not f.aligned:
+                return None
+            return layout == ("C" if f.c_contiguous else "F" if f.f_contiguous else "A")
+
+        return check_array
+    if text == "none":
+        return lambda v: True if v is None else other(v)
+    if text == "int64":  # numba: an int of < 64 bits, np.int64
+        return lambda v: (v.bit_length() < 64) if type(v) is int else (True if type(v) is np.int64 else other(v))
+    if text == "float64":
+        return lambda v: True if type(v) is float or type(v) is np.float64 else other(v)
+    if text == "boolean":
+        return lambda v: True if type(v) is bool or type(v) is np.bool_ else other(v)
+    try:
+        st = np.dtype(text).type  # another numpy scalar (np.int32 ...): only its own scalar
+    except TypeError:
+        return None
+    if np.dtype(st).kind not in "biuf" or np.dtype(st).name != text:
+        return None
+    return lambda v: True if type(v) is st else other(v)
+
+
+def _checkers(texts):
+    """The :func:`_checker` of each type text, or None when one of them cannot be read."""
+    out = [_checker(t) for t in texts]
+    return None if any(c is None for c in out) else out
+
+
+def cheap_match(args, checkers):
+    """True when every argument has its checker's type (numba's typeof would say so), False when
+    one has another type, None when the cheap check cannot tell (numba's typeof must)."""
+    if checkers is None:
+        return None
+    if len(args) != len(checkers):
+        return False
+    out = True
+    for c, a in zip(checkers, args):
+        r = c(a)
+        if r is False:
+            return False
+        if r is None:
+            out = None
+    return out
+
+
 class _Checked:
     """Calls the ahead-of-time kernel when every argument has its signature's numba type,
-    else the dispatcher (with the mismatch in ``_state['miss']``, for the tests)."""
+    else the dispatcher (with the mismatch in ``_state['miss']``, for the tests).  The types are
+    checked with numpy (:func:`cheap_match`: no numba import on a warm drop), and with numba's
+    typeof where that cannot tell or finds a difference."""
 
     def __init__(self, aot, jit):
         self.aot, self.jit = aot, jit
 
     def __call__(self, *args):
+        cheap = _state.get("cheap", False)
+        if cheap is False:
+            from ._steps_signature import ARGS
+
+            cheap = _state["cheap"] = _checkers(t for _, t in ARGS)
+        if "numba" not in sys.modules and cheap_match(args, cheap) is True:  # else numba's C fingerprint
+            _state["calls"] = _state.get("calls", 0) + 1
+            _state["cheap_calls"] = _state.get("cheap_calls", 0) + 1
+            return self.aot(*args)
         from numba import typeof
         from numba._dispatcher import compute_fingerprint
 
@@ -275,11 +492,15 @@ def build(out_dir=None, out_path=None, verbose=False):
         warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
         from numba.pycc import CC
 
-    wrapper = _wrapper([n for n, _ in ARGS], "steps_aot", "_steps_serial", E.steps_serial)
-    checksum, version, cpu, code = _checksum(ARGS, KERNELS), _numba_version_code(), _cpu_code(), _source_code()
+    from .. import _jit
+
+    _jit.materialize()  # numba's dispatchers in the kernels' modules (pycc compiles them)
+    wrapper = _wrapper([n for n, _ in ARGS], "steps_aot", "_steps_serial", _jit.real(E.steps_serial))
+    checksum, version, cpu, code, cpu_id = (_checksum(ARGS, KERNELS), _numba_version_code(), _cpu_code(),
+                                            _source_code(), _cpu_id_code())
 
     def info():
-        return checksum, version, cpu, code
+        return checksum, version, cpu, code, cpu_id
 
     cc = CC(MODULE, source_module=sys.modules[__name__])
     if out_path is not None:
@@ -298,62 +519,111 @@ def build(out_dir=None, out_path=None, verbose=False):
         for i, sig in enumerate(fitting_types(key)):
             # a wrapper per export (pycc keeps one signature a function)
             cc.export(_export_name(key, i), sig)(_wrapper(KERNELS[key][0], f"{kernel}_aot{i}", "_" + kernel, jit))
-    cc.export("info", numba.types.UniTuple(numba.types.int64, 4)())(info)
+    cc.export("info", numba.types.UniTuple(numba.types.int64, 5)())(info)
     cc.compile()
     return os.path.join(cc.output_dir, cc.output_file)
 
 
 def _dispatcher(mod, name):
     """``mod.name``'s numba dispatcher (also when :func:`use_built` replaced the attribute)."""
-    from numba.core.registry import CPUDispatcher
+    from .._jit import real
 
     f = getattr(mod, name)
-    return f if isinstance(f, CPUDispatcher) else f.jit
+    return real(f.jit if isinstance(f, _CheckedKernel) else f)
 
 
 def use_built(namespace):
     """Replace the dispatchers of :data:`ENTRIES` in ``namespace`` (a module's globals, called at
-    the module's end) with callers of their ahead-of-time exports, when the module is built and fits."""
+    the module's end) with callers of their ahead-of-time exports.  The built module is loaded
+    (and checked) at a kernel's first call, not here (importing ``msm.body`` loaded it: ~50 ms);
+    a kernel whose module turns out not built or not fitting goes back to its dispatcher then."""
+    import importlib.util
+
     module = namespace["__name__"]
     mine = [k for m, k in ENTRIES if m == module]
-    if not mine or aot_module() is None:
+    if not mine or os.environ.get("MSM_JIT", "") not in ("", "0") or ("mod" in _state and _state["mod"] is None):
         return
+    try:
+        if importlib.util.find_spec(f"{__package__}.{MODULE}") is None:
+            return
+    except (ImportError, ValueError):
+        return
+    from ._fitting_signature import KERNELS
+
     for kernel in mine:
         jit = namespace.get(kernel)
-        if jit is None or isinstance(jit, _CheckedKernel) or not fitting_types(_key(module, kernel)):
+        if jit is None or isinstance(jit, _CheckedKernel) or not KERNELS.get(_key(module, kernel), ((), ()))[1]:
             continue
-        namespace[kernel] = _CheckedKernel(_key(module, kernel), _state["mod"], jit)
+        namespace[kernel] = _CheckedKernel(_key(module, kernel), None, jit, namespace=namespace, attr=kernel)
 
 
 class _CheckedKernel:
-    """A fitting kernel's exports behind numba's type check: a call whose argument types are one
-    of the built signatures runs the matching export, any other the dispatcher ``jit`` (warning
-    once).  ``calls`` and ``misses`` count them (the tests)."""
+    """A fitting kernel's exports behind a type check: a call whose argument types are one of the
+    built signatures runs the matching export, any other the dispatcher ``jit`` (warning once).
+    ``mod``: the built module, or None to load it (:func:`aot_module`) at the first call; when it
+    is not used then, every call goes to ``jit`` (and ``namespace[attr]``, if given, becomes
+    ``jit`` again).  The types are checked with numpy (:func:`cheap_match`), then with numba's
+    typeof when that cannot tell.  ``calls`` and ``misses`` count them (the tests)."""
 
-    def __init__(self, key, mod, jit):
-        import inspect
-
+    def __init__(self, key, mod, jit, namespace=None, attr=None):
         self.name, self.jit, self.py_func = key, jit, jit.py_func
         self.__doc__, self.__wrapped__ = jit.py_func.__doc__, jit.py_func
-        self._params = inspect.signature(jit.py_func)
-        self._nargs = len(self._params.parameters)
-        self._exports = [getattr(mod, _export_name(key, i)) for i in range(len(fitting_types(key)))]
+        self._mod, self._namespace, self._attr = mod, namespace, attr
+        self._exports = None if mod is None else self._load_exports(mod)
+        self._params = None
+        self._nargs = len(self._signature().parameters) if mod is not None else None
         self._types = None
+        self._cheap = None
         self._by_fp = {}
         self.calls = self.misses = 0
         self.warned = False
 
+    def _signature(self):
+        if self._params is None:
+            import inspect
+
+            self._params = inspect.signature(self.py_func)
+            self._nargs = len(self._params.parameters)
+        return self._params
+
+    def _load_exports(self, mod):
+        from ._fitting_signature import KERNELS
+
+        return [getattr(mod, _export_name(self.name, i)) for i in range(len(KERNELS[self.name][1]))]
+
+    def _resolve(self):
+        """The exports, loading the module on the first call; [] when it is not used."""
+        if self._exports is None:
+            mod = aot_module()
+            self._exports = [] if mod is None else self._load_exports(mod)
+            if mod is None and self._namespace is not None and self._namespace.get(self._attr) is self:
+                self._namespace[self._attr] = self.jit
+        return self._exports
+
     def _full(self, args, kwargs):
+        params = self._signature()
         if kwargs or len(args) != self._nargs:
-            b = self._params.bind(*args, **kwargs)
+            b = params.bind(*args, **kwargs)
             b.apply_defaults()
             return b.args
         return args
 
     def __call__(self, *args, **kwargs):
+        exports = self._exports if self._exports is not None else self._resolve()
+        if not exports:
+            return self.jit(*args, **kwargs)
+        full = self._full(args, kwargs)
+        if self._cheap is None:
+            from ._fitting_signature import KERNELS
+
+            self._cheap = [_checkers(sig) for sig in KERNELS[self.name][1]]
+        if "numba" not in sys.modules:  # else numba's C fingerprint (faster) below
+            for chk, fn in zip(self._cheap, exports):
+                if cheap_match(full, chk) is True:
+                    self.calls += 1
+                    return fn(*full)
         from numba._dispatcher import compute_fingerprint
 
-        full = self._full(args, kwargs)
         try:
             fp = tuple(map(compute_fingerprint, full))
         except (TypeError, ValueError):

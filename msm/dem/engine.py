@@ -96,14 +96,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id, prange
 
-from .._jit import njit
+from .._jit import njit, numba_names
 from .kernels import (cap_resistance, contact_centroid, curvature_at, curvature_cell,  # noqa: F401
                       curvature_lookup, free_rotation,
                       free_rotation_b, kick_b, kinetic_energy, matrix_b, normal_force, quat_to_matrix,
                       rolling_torque, rotations, tangential_force)
 from .meshsurface import sphere_contacts_scratch
+
+get_thread_id, prange = numba_names(globals(), "get_thread_id", "prange")  # numba's, bound lazily
 
 # columns of the (M, M, N_PARAMS) material-pair table
 P_ESTAR, P_GSTAR, P_ZETA, P_MU, P_KLIN, P_SHARE, P_MUR, P_PY, P_KKA = range(9)

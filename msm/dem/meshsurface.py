@@ -43,9 +43,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from numba import prange
 
-from msm._jit import njit
+from msm._jit import njit, numba_names
+
+prange, = numba_names(globals(), "prange")  # numba's, bound lazily
 
 __all__ = ["MeshSurface", "closest_point_triangle", "mesh_contacts_kernel",
            "mesh_candidates_kernel", "mesh_contacts_from_candidates_kernel",

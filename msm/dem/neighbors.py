@@ -31,9 +31,10 @@ calls again (jax-md's neighbour-list contract).
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
-from msm._jit import njit
+from msm._jit import njit, numba_names
+
+prange, = numba_names(globals(), "prange")  # numba's, bound lazily
 
 __all__ = ["pair_kernel", "needs_rebuild_kernel", "find_pairs", "brute_force_pairs",
            "NeighborList"]

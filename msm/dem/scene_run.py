@@ -481,8 +481,6 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     of the caller's run (``t0`` = ``t_origin + step0 dt`` up to rounding); given, the surfaces
     are sampled at ``t_origin + k dt`` for global steps ``k`` and the samples are kept for the
     chunks that follow (a chunk cut short by a list rebuild does not sample them again)."""
-    import numba
-
     from . import engine as E
 
     B = st["pos"].shape[0]
@@ -521,8 +519,12 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
         from .aot import serial_kernel
 
         kernel = serial_kernel()
+        n_chunks = 8  # unused by the serial kernel (numba's get_num_threads would start its threads)
     else:
+        import numba
+
         kernel = E.steps_parallel
+        n_chunks = 8 * numba.get_num_threads()
     coarse = stride if stride_free is None else int(stride_free)
     if coarse % stride:
         raise ValueError(f"stride_free ({coarse}) must be a multiple of stride ({stride})")
@@ -530,7 +532,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     st["rec_ctl"][1] = coarse - step0 % coarse
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
-        8 * numba.get_num_threads(), bool(skip_far), st["ref_normal"], *[st[k] for k in STATE_KEYS],
+        n_chunks, bool(skip_far), st["ref_normal"], *[st[k] for k in STATE_KEYS],
         *[rec[k] for k in REC_KEYS], record_contacts,
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
@@ -572,13 +574,35 @@ def first_frame(st, time, gravity, record_contacts):
     return fr
 
 
+def numba_pool_size():
+    """``numba.config.NUMBA_NUM_THREADS`` (numba's thread pool size: a kernel's thread ids are
+    below it) without importing numba when it is not imported: numba's own rule, the
+    ``NUMBA_NUM_THREADS`` environment variable, else the CPUs this process may run on."""
+    import os
+    import sys
+
+    if "numba" in sys.modules:
+        import numba
+
+        return numba.config.NUMBA_NUM_THREADS
+    try:
+        default = max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        default = max(1, os.cpu_count() or 1)
+    value = os.environ.get("NUMBA_NUM_THREADS")
+    if value is None:
+        return default
+    try:
+        return int(value)
+    except ValueError:  # numba warns and takes the default
+        return default
+
+
 def _mesh_scratch(cap):
     """Per-thread scratch rows of the mesh contacts of one sphere (``cap`` >= its candidates)."""
-    import numba
-
     from .engine import MAX_MESH_CONTACTS, N_HIST
 
-    T = numba.config.NUMBA_NUM_THREADS
+    T = numba_pool_size()
     return (np.empty((T, cap, 8)), np.empty((T, cap), np.int32), np.empty((T, cap, 2), np.int64),
             np.empty((T, cap)), np.empty((T, cap, 3)), np.empty((T, cap, 3)),
             np.empty((T, MAX_MESH_CONTACTS, N_HIST)))
