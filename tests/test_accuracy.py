@@ -367,3 +367,49 @@ def test_cli_drop_of_a_mesh_chooses_the_fit(capsys):
     assert main(["drop", mesh, "--height", "0.2", "--duration", "0.25", "--accuracy", "0.05"]) == 0
     out = capsys.readouterr().out
     assert "fitting greedy" in out and "chosen by accuracy" in out and "error estimate: peak_force" in out
+
+
+def _typed(rows):
+    return [[(k, type(v), "nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()] for r in rows]
+
+
+def test_map_parse_is_the_field_by_field_one(tmp_path):
+    """The column-wise parse of the map (msm drop's start-up) gives the field-by-field values
+    (None, bool, int, float or text per field), on the shipped map and on odd fields."""
+    from msm.accuracy import map as M
+
+    path = M.map_path()
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = csv.reader(fh)
+        head = next(rows)
+        slow = [dict(zip(head, map(M._conv, r))) for r in rows]
+    assert _typed(M.read_rows(path)) == _typed(slow)
+    odd = tmp_path / "odd.csv"
+    odd.write_text("a,b,c,d\n1,-2, 3,x\n-0,2.5,nan,\n007,1e3,-4,True\n")
+    got = M.read_rows(odd)
+    assert _typed(got) == _typed([{"a": 1, "b": -2, "c": 3.0, "d": "x"}, {"a": 0, "b": 2.5, "c": float("nan"), "d": None},
+                                  {"a": 7, "b": 1000.0, "c": -4, "d": True}])
+
+
+def test_map_rows_are_kept_and_follow_the_csv(tmp_path, monkeypatch):
+    """The parsed rows are kept beside the CSV (Python's bytecode rule) and read back the same;
+    a changed CSV is parsed again."""
+    import shutil
+    import sys
+
+    from msm.accuracy import map as M
+
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    monkeypatch.setattr(sys, "pycache_prefix", None)
+    csv_path = tmp_path / "accuracy_map.csv"
+    shutil.copy(M.map_path(), csv_path)
+    first = M.cached_rows(csv_path)
+    cache = M._cache_path(csv_path)
+    assert __import__("os").path.isfile(cache)
+    calls = []
+    monkeypatch.setattr(M, "read_rows", lambda p: calls.append(p) or [])
+    assert _typed(M.cached_rows(csv_path)) == _typed(first) and not calls
+    csv_path.write_text(csv_path.read_text().replace("hertz_tsuji", "hertz_tsujj", 1))
+    assert M.cached_rows(csv_path) == [] and calls

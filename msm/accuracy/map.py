@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import functools
+import itertools
 import math
+import operator
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +18,122 @@ def map_path() -> Path:
 
 
 # ----------------------------------------------------------------------------- the map
+def _conv(v):
+    """One CSV field as a Python value: None (empty), a bool, an int, a float, else the text."""
+    if v == "":
+        return None
+    if v == "True" or v == "False":
+        return v == "True"
+    if v.isdigit() or (v[:1] == "-" and v[1:].isdigit()):  # no exception raised per float:
+        try:                                               # the map's parse is on msm drop's start-up
+            return int(v)
+        except ValueError:
+            pass
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def _conv_column(col):
+    """:func:`_conv` of every field of a column (msm drop's start-up reads the map: 93 000
+    fields): a column of numbers at C speed, any other through its distinct values."""
+    try:
+        out = list(map(float, col))  # raises on "", True / False or text
+    except ValueError:
+        memo = {v: _conv(v) for v in set(col)}
+        return list(map(memo.__getitem__, col))
+    # every field reads as a float (so has at most one leading "-"): _conv gives an int where
+    # the field is digits after an optional "-"
+    idx = list(itertools.compress(range(len(col)), map(str.isdigit, map(operator.methodcaller("lstrip", "-"), col))))
+    if idx:
+        try:
+            ints = list(map(int, map(col.__getitem__, idx)))
+        except ValueError:
+            ints = [_conv(col[i]) for i in idx]
+        if len(idx) == len(col):
+            return ints
+        for i, v in zip(idx, ints):
+            out[i] = v
+    return out
+
+
+def read_rows(path):
+    """The map's CSV back as rows of Python values (numbers, booleans, None for empty): a dict a
+    row, the header's names as keys."""
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = csv.reader(fh)
+        head = next(rows, [])
+        body = list(rows)
+    if any(len(r) != len(head) for r in body):  # ragged: field by field (zip's truncation)
+        return [dict(zip(head, map(_conv, r))) for r in body]
+    if not body:
+        return []
+    cols = [_conv_column(c) for c in zip(*body)]
+    return [dict(zip(head, vals)) for vals in zip(*cols)]
+
+
+#: bump when :func:`read_rows`' values change: a cache of another version is not read
+_ROWS_VERSION = 1
+
+
+def _cache_path(path):
+    """Where the parsed rows of the map ``path`` are kept: Python's rule for bytecode (a
+    ``__pycache__`` folder beside it, or under ``sys.pycache_prefix``)."""
+    import os
+    import sys
+
+    path = os.path.abspath(path)
+    folder, name = os.path.split(path)
+    if sys.pycache_prefix:
+        folder = os.path.join(sys.pycache_prefix, folder.lstrip(os.sep))
+    else:
+        folder = os.path.join(folder, "__pycache__")
+    return os.path.join(folder, f"{name}.rows-{_ROWS_VERSION}.marshal")
+
+
+def cached_rows(path):
+    """:func:`read_rows` of ``path``, kept after the first parse as a ``marshal`` file keyed by a
+    checksum of the CSV's bytes (a warm ``msm drop`` read the 4 000-row map in ~50 ms; the kept
+    rows load in ~10 ms, the same values).  Written as Python writes bytecode (not with
+    ``PYTHONDONTWRITEBYTECODE``; nothing when the folder is not writable)."""
+    import marshal
+    import os
+    import sys
+    import zlib
+
+    with open(path, "rb") as fh:
+        data = fh.read()
+    key = (_ROWS_VERSION, len(data), zlib.crc32(data))
+    cache = _cache_path(path)
+    try:
+        with open(cache, "rb") as fh:
+            got = marshal.loads(fh.read())
+        if type(got) is tuple and len(got) == 2 and got[0] == key:
+            return got[1]
+    except (OSError, EOFError, ValueError, TypeError):
+        pass
+    rows = read_rows(path)
+    if not sys.dont_write_bytecode:
+        tmp = f"{cache}.{os.getpid()}.tmp"
+        try:
+            os.makedirs(os.path.dirname(cache), exist_ok=True)
+            with open(tmp, "wb") as fh:
+                fh.write(marshal.dumps((key, rows)))
+            os.replace(tmp, cache)
+        except OSError:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    return rows
+
+
 @functools.lru_cache(maxsize=4)
 def _read(path, mtime_ns):
-    from ..studies.costmap import read_map
-
-    return AccuracyMap(read_map(path), str(path))
+    return AccuracyMap(cached_rows(path), str(path))
 
 
 def read_map(path=None) -> "AccuracyMap":

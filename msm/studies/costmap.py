@@ -232,27 +232,9 @@ def _truthy(v):
 
 def read_map(path):
     """The map's CSV back as rows of Python values (numbers, booleans, None for empty)."""
-    import csv
+    from ..accuracy.map import read_rows
 
-    def conv(v):
-        if v == "":
-            return None
-        if v == "True" or v == "False":
-            return v == "True"
-        if v.isdigit() or (v[:1] == "-" and v[1:].isdigit()):  # no exception raised per float:
-            try:                                               # the map's parse is on msm drop's start-up
-                return int(v)
-            except ValueError:
-                pass
-        try:
-            return float(v)
-        except ValueError:
-            return v
-
-    with open(path, newline="") as fh:
-        rows = csv.reader(fh)
-        head = next(rows, [])
-        return [dict(zip(head, map(conv, r))) for r in rows]
+    return read_rows(path)
 
 
 def pareto_table(rows):
