@@ -400,3 +400,14 @@ def test_warm_drop_imports_no_numba():
     line = [x for x in r.stdout.splitlines() if x.startswith("NUMBA ")][-1].split()
     assert line[1:3] == ["False", "False"], r.stdout
     assert int(line[3]) > 0, r.stdout
+
+
+def test_source_files_are_globs():
+    """The checksum's file list (os.listdir and fnmatch: no glob import on a warm drop) is glob's."""
+    import glob
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(aot.__file__)))
+    want = sorted({os.path.relpath(f, root).replace(os.sep, "/") for pat in aot.SOURCES
+                   for f in glob.glob(os.path.join(root, *pat.split("/")))})
+    assert aot._source_files(root) == want and len(want) > 20

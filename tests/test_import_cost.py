@@ -35,7 +35,8 @@ HEAVY = {"rerun", "cv2", "trimesh", "matplotlib", "dask", "skimage", "pyarrow", 
 
 
 def test_msm_drop_of_a_sphere_imports_no_heavy_module():
-    """`msm drop --sphere` needs numpy and numba only: no mesh, plotting, recording or image library."""
+    """`msm drop --sphere` needs numpy (and numba without the built kernels) only: no mesh, plotting,
+    recording or image library."""
     code = ("import sys, contextlib, io\nfrom msm.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()):\n"
             "    try:\n        main(['drop', '--sphere', '0.07', '--height', '0.02'])\n"
@@ -43,6 +44,8 @@ def test_msm_drop_of_a_sphere_imports_no_heavy_module():
     mods = _modules_after(code)
     assert "msm.dem.engine" in mods  # it did run the drop
     assert not (HEAVY | {"scipy.spatial", "scipy.optimize"}) & mods, sorted((HEAVY | {"scipy.spatial"}) & mods)
+    # nor numpy.ma (np.unique's check imports it), msm.studies (the accuracy map's parse) or tempfile
+    assert not {"numpy.ma", "msm.studies", "tempfile"} & mods, sorted({"numpy.ma", "msm.studies", "tempfile"} & mods)
 
 
 def test_fit_imports_no_plotting_recording_or_image_library():
@@ -83,3 +86,33 @@ def test_cli_process_skips_the_shutdown_collection():
             "    main(['drop', '--sphere', '0.07', '--height', '0.02'])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "FROZEN True" in out, out
+
+
+def test_unique_is_numpys():
+    """msm.dem.drop.unique (np.unique without the numpy.ma check that imports numpy.ma on a warm
+    drop) gives np.unique's values, NaN and duplicates included."""
+    import numpy as np
+
+    from msm.dem.drop import unique
+
+    rng = np.random.default_rng(3)
+    cases = [np.array([]), np.array([0.035]), np.array([3.0, 1.0, 3.0, 2.0]), rng.integers(0, 5, 40).astype(float),
+             np.array([np.nan, 1.0, np.nan, 0.5]), np.array([np.nan]), rng.random((4, 5)), rng.integers(0, 9, 30)]
+    for a in cases:
+        got, want = unique(a), np.unique(a)
+        assert got.dtype == want.dtype and np.array_equal(got, want, equal_nan=True), a
+
+
+def test_mesh_grid_median_is_numpys():
+    """msm.dem.meshsurface._median (np.median without its NaN check, which imports numpy.ma) gives
+    np.median's bits on odd and even sizes."""
+    import numpy as np
+
+    from msm.dem.meshsurface import _median
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 4, 7, 10, 101, 1000):
+        a = rng.random(n) * 0.01
+        got, want = _median(a), np.median(a)
+        assert type(got) is type(want) and got.tobytes() == want.tobytes(), n
+    assert np.isnan(_median(np.array([1.0, np.nan, 2.0])))

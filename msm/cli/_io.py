@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +34,8 @@ def temp_prefix(name: str) -> str:
 
 def staging_dir(parent, kind: str) -> Path:
     """A new hidden staging folder ``.msm-KIND.msmPID.XXXX`` inside ``parent``."""
+    import tempfile  # here: with shutil and random, ~5 ms of every command's start-up
+
     return Path(tempfile.mkdtemp(prefix=f".msm-{kind}.msm{os.getpid()}.", dir=parent))
 
 
@@ -59,6 +60,8 @@ def _writable_dir(folder: Path, what: str) -> None:
     if not folder.is_dir():
         raise NotADirectoryError(f"{what}: {folder} is not a folder; write elsewhere")
     try:  # a real write: permission bits do not stop root, a read-only mount does
+        import tempfile
+
         fd, probe = tempfile.mkstemp(prefix=temp_prefix("probe"), suffix=".tmp", dir=folder)
     except OSError as exc:
         raise PermissionError(f"{what}: cannot write in the folder {folder} "
@@ -117,6 +120,8 @@ def atomic_output(path, *, force: bool = False):
     """
     path = Path(path)
     check_output(path, force=force)
+    import tempfile
+
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=f".tmp{path.suffix}",
                                dir=path.parent if str(path.parent) else ".")
     os.close(fd)

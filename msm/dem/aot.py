@@ -65,13 +65,25 @@ def _checksum(args, kernels=None):
 SOURCES = ("dem/*.py", "fitting/_kernels.py", "massprops.py", "quaternion.py", "_jit.py")
 
 
+def _source_files(root):
+    """The :data:`SOURCES` files under ``root`` (the msm folder), relative, sorted."""
+    import fnmatch
+
+    files = set()
+    for pat in SOURCES:  # glob's rule for these patterns (a name pattern in a folder), without glob
+        folder, _, name = pat.rpartition("/")
+        try:
+            names = os.listdir(os.path.join(root, *folder.split("/")) if folder else root)
+        except OSError:
+            continue
+        files |= {f"{folder}/{n}" if folder else n for n in fnmatch.filter(names, name) if not n.startswith(".")}
+    return sorted(files)
+
+
 def _source_code():
     """A checksum of the :data:`SOURCES` files' names and bytes (7 ms here, once a process)."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    import glob
-
-    files = sorted({os.path.relpath(f, root).replace(os.sep, "/") for pat in SOURCES
-                    for f in glob.glob(os.path.join(root, *pat.split("/")))})
+    files = _source_files(root)
     c = 0
     for rel in files:
         c = zlib.crc32(rel.encode(), c)

@@ -49,6 +49,26 @@ class RecordingBudgetError(ValueError):
     """The recording of a run would exceed its memory budget (``max_record_bytes``)."""
 
 
+def unique(a):
+    """``np.unique(a)`` (the sorted distinct values, one NaN for any) by numpy's own steps, without
+    the ``numpy.ma`` check that imports ``numpy.ma`` (~15 ms of a warm ``msm drop``)."""
+    ar = np.asarray(a).flatten()
+    if ar.dtype.kind not in "biuf":
+        return np.unique(ar)
+    ar.sort()
+    mask = np.empty(ar.shape, dtype=bool)
+    mask[:1] = True
+    if ar.size and ar.dtype.kind == "f" and np.isnan(ar[-1]):
+        first_nan = int(np.searchsorted(ar, ar[-1], side="left"))
+        if first_nan > 0:
+            mask[1:first_nan] = ar[1:first_nan] != ar[:first_nan - 1]
+        mask[first_nan] = True
+        mask[first_nan + 1:] = False
+    else:
+        mask[1:] = ar[1:] != ar[:-1]
+    return ar[mask]
+
+
 def frame_bytes(n_spheres=0):
     """Bytes of one recorded frame of one body (``n_spheres`` > 0: with the sphere contacts)."""
     return 8 * (1 + 3 + 4 + 3 + 3 + 7) + 8 * 6 * n_spheres
@@ -161,9 +181,9 @@ def prepare_drop(body, height, *, surface="steel", material="apple", orientation
         gamma = _contact.gravity_number(contact, body.mass, max(speed, 1e-3), gravity,
                                         E_star=pr.effective_modulus, R=r_c, k_linear=k_lin)
         zeta = _contact.damping_ratio_under_gravity(contact, pr.restitution, gamma)
-    radii = np.unique(body.radii)
+    radii = unique(body.radii)
     if curv is not None:  # the merged contact's radius is the stiffest one it can meet
-        radii = np.unique(np.r_[radii, curv.r_eff.max()])
+        radii = unique(np.r_[radii, curv.r_eff.max()])
     mult = 1.0
     if curv is None and body.n > 1:  # several sub-spheres landing together stiffen the body's modes
         depth = _contact.hertz_peak(body.mass, max(speed, 0.05), pr.effective_modulus, float(body.radii.max()))[1]
@@ -533,7 +553,7 @@ def _name(x):
 def _overlap_fraction(body, point, depth):
     """The overlap ``depth`` (m) as a fraction of the radius of the sub-sphere whose surface
     passes nearest the impact point (body frame): exact for one sphere or one radius."""
-    if len(np.unique(body.radii)) == 1:
+    if len(unique(body.radii)) == 1:
         return float(depth / body.radii[0])
     gap = np.abs(np.linalg.norm(body.centers - np.asarray(point), axis=1) - body.radii)
     return float(depth / body.radii[int(np.argmin(gap))])

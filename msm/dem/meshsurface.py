@@ -56,6 +56,20 @@ FACE, EDGE, VERTEX = 0, 1, 2
 _MAX_CELLS = 1 << 21
 
 
+def _median(x):
+    """``np.median`` of a 1-d array of finite floats by numpy's own steps (the middle one or two of
+    a partition, their mean), without its NaN check, which imports ``numpy.ma`` (~12 ms of a warm
+    ``msm drop``: its placeholder mesh's grid)."""
+    a = np.asarray(x)
+    sz = a.size
+    i = sz // 2
+    kth = [i - 1, i] if sz % 2 == 0 else [i]
+    part = np.partition(a, kth + [-1])
+    if np.isnan(part[-1]):
+        return np.float64(np.nan)
+    return np.mean(part[i:i + 1] if sz % 2 else part[i - 1:i + 1])
+
+
 @njit
 def _cpt(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Scalar core of :func:`closest_point_triangle`: returns ``qx, qy, qz, region``."""
@@ -643,7 +657,7 @@ class MeshSurface:
         tmax = tri.max(axis=1)
         lo = tmin.min(axis=0)
         ext = tmax.max(axis=0) - lo
-        h = float(cell_size) if cell_size is not None else float(np.median(size))
+        h = float(cell_size) if cell_size is not None else float(_median(size))
         if not (np.isfinite(h) and h > 0):
             raise ValueError(f"cell_size must be a positive length in metres, got {cell_size!r}")
         while np.prod(np.floor(ext / h) + 1) > _MAX_CELLS:
