@@ -96,8 +96,6 @@ _PHASES = textwrap.dedent("""
     t = [time.process_time()]
     import numpy
     t.append(time.process_time())
-    import numba
-    t.append(time.process_time())
     import msm.cli, msm.cli.drop, msm.dem.drop, msm.accuracy
     t.append(time.process_time())
     msm.accuracy.read_map()
@@ -106,11 +104,13 @@ _PHASES = textwrap.dedent("""
     with contextlib.redirect_stdout(io.StringIO()):
         msm.cli.main(["drop", "--sphere", "0.07"])
     t.append(time.process_time())
-    print(" ".join(f"{b - a:.4f}" for a, b in zip(t, t[1:])), t[0])
+    import sys
+    print(" ".join(f"{b - a:.4f}" for a, b in zip(t, t[1:])), t[0], int("numba" in sys.modules))
 """)
 # (a warm drop with the kernels built at install calls no numba dispatcher, so it no longer pays numba's
-# first-dispatch set-up, ~0.45 s; without the build, the drop's phase holds it)
-PHASE_NAMES = ["numpy", "numba", "msm modules", "accuracy map",
+# first-dispatch set-up, ~0.45 s, and imports no numba (msm._jit's kernels are made on first use), ~0.2 s;
+# without the build, the drop's phase holds both)
+PHASE_NAMES = ["numpy", "msm modules", "accuracy map",
                "the drop (built kernels or the numba cache, run, summary)"]
 
 
@@ -171,13 +171,15 @@ def bench_drop(repeats, env, against=None):
     w, c = medians(runs)
     print(f"   msm drop: wall {w:.2f} s, CPU {c:.2f} s (median of {repeats}; "
           f"wall {min(r[0] for r in runs):.2f} to {max(r[0] for r in runs):.2f} s; {load()})")
-    imp = [sys.executable, "-c", "import msm.cli, msm.dem.drop, numba"]
+    imp = [sys.executable, "-c", "import msm.cli, msm.dem.drop"]
     wi, ci = medians([timed(imp, env=env) for _ in range(repeats)])
-    print(f"   of which Python + imports (msm.cli, msm.dem.drop, numba): wall {wi:.2f} s, CPU {ci:.2f} s")
+    print(f"   of which Python + imports (msm.cli, msm.dem.drop): wall {wi:.2f} s, CPU {ci:.2f} s")
     ph = [timed([sys.executable, "-c", _PHASES], env=env)[2].stdout.split() for _ in range(repeats)]
     med = [statistics.median(float(p[k]) for p in ph) for k in range(len(PHASE_NAMES) + 1)]
+    numba_in = sorted({p[-1] for p in ph}) != ["0"]
     print("   its CPU by phase (median of " + str(repeats) + "): interpreter start " + f"{med[-1]:.2f} s, "
-          + ", ".join(f"{n} {m:.2f} s" for n, m in zip(PHASE_NAMES, med)))
+          + ", ".join(f"{n} {m:.2f} s" for n, m in zip(PHASE_NAMES, med))
+          + f"; numba imported: {'yes' if numba_in else 'no'}")
     exe = shutil.which("liggghts")
     if exe:
         with tempfile.TemporaryDirectory() as d:

@@ -15,11 +15,15 @@ function when it is there and fits, else numba's dispatcher (the JIT path, same 
   ``python -m msm.dem.aot --write-signature`` from what a drop and a scene pass;
   ``tests/test_aot.py`` checks it still matches the kernel's parameters and the types the
   Python layer passes).  Each call checks its arguments' numba types against it and takes
-  the JIT path when one differs (no silent wrong unboxing).
+  the JIT path when one differs (no silent wrong unboxing): with numpy while numba is not
+  imported (:func:`cheap_match`: dtype, dimensions, layout, writability, scalar kinds, tuples;
+  a warm ``msm drop`` imports no numba), with numba's typeof where that cannot tell.
 * The module records the signature's checksum, the numba version, the CPU (name and
   features) it was built with and a checksum of the source files it was built from
   (:data:`SOURCES`); a module from another signature, numba, CPU or source is not used (an
   edited engine in a developer's checkout runs through the JIT until the module is rebuilt).
+  It also records the CPU as the OS describes it (/proc/cpuinfo's model and flags): the same
+  one stands for LLVM's host CPU query, which imports numba.
 * ``MSM_JIT=1`` in the environment forces the JIT path (debugging, A/B timing).
 
 The fitting kernels (:data:`ENTRIES`: (module, function) pairs, here the functions of
@@ -28,8 +32,9 @@ union's mass properties in ``msm.massprops``) go into
 the same module, one export per type signature a fit passes
 (:data:`msm.dem._fitting_signature.KERNELS`, generated with the step kernel's by
 ``--write-signature`` from fits of each method); :func:`use_built`, called at the end of each
-such module, replaces those attributes with checked callers of their exports: arguments of a
-built signature go to the module, any other to the dispatcher (one warning a kernel).
+such module, replaces those attributes with checked callers of their exports (the module is
+loaded at a kernel's first call): arguments of a built signature go to the module, any other to
+the dispatcher (one warning a kernel).
 Defaults are filled in (an export takes every argument).  ``MSM_JIT=1`` turns these off too.
 
 Build by hand: ``python -m msm.dem.aot --build [--out DIR]`` (DIR defaults to this folder).
