@@ -136,7 +136,7 @@ def _materialize():
             if isinstance(ns.get(n), _NumbaName):
                 ns[n] = bound.setdefault(n, getattr(numba, n))
     _namespaces.clear()
-    made = []
+    made = {}
     while _pending:
         k = _pending.pop(0)
         for cell in k.py_func.__closure__ or ():
@@ -146,19 +146,7 @@ def _materialize():
                 continue
             if isinstance(v, _NumbaName):
                 cell.cell_contents = getattr(numba, v.name)
-        k._disp = numba.njit(**k._opts)(k.py_func)
-        made.append(k)
-    if made:
-        # the packages of the kernels made (msm, shape_capture): their modules' globals, also the
-        # names they imported from each other's modules
-        tops = {"msm"} | {str(k.py_func.__module__).split(".")[0] for k in made}
-        for name, mod in list(sys.modules.items()):
-            if mod is None or name.split(".")[0] not in tops:
-                continue
-            d = getattr(mod, "__dict__", None) or {}
-            for key, v in list(d.items()):
-                if isinstance(v, LazyKernel) and v._disp is not None:
-                    d[key] = v._disp
+        made[id(k)] = (k, numba.njit(**k._opts)(k.py_func))
     if first:
         # a proxy numba meets elsewhere (a global of code outside msm) types as its dispatcher
         from numba.core.typing.typeof import typeof_impl
@@ -166,6 +154,23 @@ def _materialize():
         @typeof_impl.register(LazyKernel)
         def _typeof_lazy(val, c):
             return typeof_impl(val._real(), c)
+    if made:
+        # the packages of the kernels made (msm, shape_capture): their modules' globals, also the
+        # names they imported from each other's modules
+        tops = {"msm"} | {str(k.py_func.__module__).split(".")[0] for k, _ in made.values()}
+        for name, mod in list(sys.modules.items()):
+            if mod is None or name.split(".")[0] not in tops:
+                continue
+            d = getattr(mod, "__dict__", None) or {}
+            for key, v in list(d.items()):
+                if isinstance(v, LazyKernel):
+                    disp = v._disp if v._disp is not None else made.get(id(v), (None, None))[1]
+                    if disp is not None:
+                        d[key] = disp
+    # last: another thread calls a proxy's dispatcher only once every global is in place (until
+    # then it waits on the lock in materialize)
+    for k, disp in made.values():
+        k._disp = disp
 
 
 def real(f):

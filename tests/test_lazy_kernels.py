@@ -68,3 +68,45 @@ def test_first_use_makes_every_kernel():
         print("OK")
     """)
     assert "OK" in out, out
+
+
+def test_pool_size_without_numba_is_numbas():
+    """The mesh scratch's rows per thread (scene_run.numba_pool_size, numba unimported) are numba's
+    NUMBA_NUM_THREADS, by default and when the variable is set."""
+    import os
+
+    code = """
+        import sys
+        from msm.dem.scene_run import numba_pool_size
+        n = numba_pool_size()
+        assert "numba" not in sys.modules
+        import numba
+        assert n == numba.config.NUMBA_NUM_THREADS == numba_pool_size(), (n, numba.config.NUMBA_NUM_THREADS)
+        print("OK", n)
+    """
+    assert "OK" in _run(code)
+    env = {k: v for k, v in os.environ.items()}
+    env["NUMBA_NUM_THREADS"] = "1"
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env,
+                       timeout=600, check=False)
+    assert r.returncode == 0 and "OK 1" in r.stdout, r.stderr[-2000:]
+
+
+def test_jit_drop_from_numbas_cache_in_a_fresh_process():
+    """MSM_JIT=1 (numba's kernels, loaded from the suite's cache, filled by tests/test_aot.py's JIT
+    runs or compiled here): a drop in a new process runs.  A kernel loaded from numba's cache
+    that calls get_thread_id crashed (SIGSEGV) when numba's threads were not started first, as
+    the serial run no longer starts them for the built kernel."""
+    import os
+
+    env = dict(os.environ, MSM_JIT="1")
+    code = textwrap.dedent("""
+        import msm
+        r = msm.drop(msm.MultiSphere.sphere(0.035, mass=0.2), 0.05, duration=0.2)
+        print("IMPACTS", len(r.impacts))
+    """)
+    for _ in range(2):  # the second from numba's cache whatever the first found
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900,
+                           check=False)
+        assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+        assert int(r.stdout.split("IMPACTS")[-1]) > 0, r.stdout

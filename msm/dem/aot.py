@@ -467,7 +467,14 @@ class _Checked:
                           f"{miss[:3]}); numba compiles it instead (regenerate msm/dem/_steps_signature.py "
                           f"with `python -m msm.dem.aot --write-signature` and reinstall)", RuntimeWarning,
                           stacklevel=2)
+        import numba
+
+        numba.get_num_threads()  # numba's threads started: the kernel from numba's cache calls get_thread_id
         return self.jit(*args)
+
+
+#: the type of :func:`serial_kernel`'s built kernel (a checked caller of the module's export)
+BuiltKernel = _Checked
 
 
 def _wrapper_source(names, name="steps_aot", target="_steps_serial"):

@@ -516,14 +516,18 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     n_rec = (step0 + n) // stride - step0 // stride
     rec = rec_buffers(n_rec, B, S if record_contacts else 0)
     if threads == 1:  # the ahead-of-time build when installed (msm.dem.aot), else numba's
-        from .aot import serial_kernel
+        from .aot import BuiltKernel, serial_kernel
 
         kernel = serial_kernel()
-        n_chunks = 8  # unused by the serial kernel (numba's get_num_threads would start its threads)
+    else:
+        kernel = E.steps_parallel
+    if threads == 1 and isinstance(kernel, BuiltKernel):
+        n_chunks = 8  # unused serially; the built kernel needs no numba (a warm drop imports none)
     else:
         import numba
 
-        kernel = E.steps_parallel
+        # get_num_threads starts numba's threads: a kernel loaded from numba's cache that calls
+        # get_thread_id crashes when they are not started
         n_chunks = 8 * numba.get_num_threads()
     coarse = stride if stride_free is None else int(stride_free)
     if coarse % stride:
