@@ -343,6 +343,8 @@ def bench_parallel(repeats):
         return
     from numba import prange
 
+    from msm._jit import real
+
     def _warm(x):  # numba's one-off start of each pipeline, before any compile is timed
         s = 0.0
         for i in prange(x.shape[0]):
@@ -354,7 +356,7 @@ def bench_parallel(repeats):
     saved = 0.0
     for name, modname, attr, setup in _kernel_cases():
         mod = importlib.import_module(modname)
-        ours = getattr(mod, attr)
+        ours = real(getattr(mod, attr))  # numba's dispatcher (msm._jit makes its kernels on first use)
         parallel = bool(ours.targetoptions.get("parallel"))
         fn = setup()
         try:
