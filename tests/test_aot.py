@@ -411,3 +411,22 @@ def test_source_files_are_globs():
     want = sorted({os.path.relpath(f, root).replace(os.sep, "/") for pat in aot.SOURCES
                    for f in glob.glob(os.path.join(root, *pat.split("/")))})
     assert aot._source_files(root) == want and len(want) > 20
+
+
+def test_another_cpu_description_asks_llvm(monkeypatch):
+    """The OS's CPU description only stands for LLVM's host CPU when it is the build's: another one
+    asks LLVM (the module is used when LLVM's CPU is the build's), and another LLVM CPU is refused."""
+    if aot.aot_module() is None:
+        pytest.skip(f"the ahead-of-time module is not used here: {aot.why_not()}")
+    built = tuple(aot.aot_module().info())
+    monkeypatch.setitem(aot._state, "why", aot.why_not())  # restored with "mod" for the next tests
+    asked = []
+    real_cpu = aot._cpu_code
+    monkeypatch.setattr(aot, "_cpu_id_code", lambda: built[4] ^ 1)
+    monkeypatch.setattr(aot, "_cpu_code", lambda: asked.append(1) or real_cpu())
+    monkeypatch.delitem(aot._state, "mod")
+    assert aot.aot_module() is not None and asked
+    monkeypatch.setattr(aot, "_cpu_code", lambda: built[2] ^ 1)
+    monkeypatch.delitem(aot._state, "mod")
+    assert aot.aot_module() is None and "CPU" in aot.why_not()
+    monkeypatch.delitem(aot._state, "mod")  # found again by the next caller
