@@ -103,6 +103,7 @@ from .kernels import (cap_resistance, contact_centroid, curvature_at, curvature_
                       curvature_lookup, free_rotation,
                       free_rotation_b, kick_b, kinetic_energy, matrix_b, normal_force, quat_to_matrix,
                       rolling_torque, rotations, tangential_force)
+from .kernels import _rot
 from .meshsurface import sphere_contacts_scratch
 
 # columns of the (M, M, N_PARAMS) material-pair table
@@ -1127,6 +1128,47 @@ def _worst(bstat):
     return worst
 
 
+@njit(inline="always")
+def _kick_step(b, h, vel, Lb, mass, force, torque, gravity, Rm):
+    """:func:`kick_b`, with the angular momentum left as it is when the torque is zero and
+    ``Lb`` is not: ``Lb + h R^T 0`` is ``Lb`` bit for bit there (adding a signed zero changes
+    no nonzero number), and the free flight's angular momentum then waits for no rotation
+    matrix (the matrix of the step's turn: a chain of ~40 dependent operations a step)."""
+    if (torque[b, 0] == 0.0 and torque[b, 1] == 0.0 and torque[b, 2] == 0.0
+            and Lb[b, 0] != 0.0 and Lb[b, 1] != 0.0 and Lb[b, 2] != 0.0):
+        hm = h / mass[b]
+        vel[b, 0] += hm * force[b, 0] + h * gravity[0]
+        vel[b, 1] += hm * force[b, 1] + h * gravity[1]
+        vel[b, 2] += hm * force[b, 2] + h * gravity[2]
+    else:
+        kick_b(b, h, vel, Lb, mass, force, torque, gravity, Rm)
+
+
+@njit(inline="always")
+def _turn_step(b, quat, Lb, inertia, h):
+    """:func:`free_rotation_b`; a body whose angular momentum is +0 (a drop without spin,
+    until its first contact) makes its five turns by the angle +0 (``h / i * (+0)``) written
+    as the literal: the same arithmetic on the same values bit for bit, with the cosines and
+    sines folded (the quaternion then waits for no chain of trigonometric polynomials, ~60
+    dependent operations a step)."""
+    if (Lb[b, 0] == 0.0 and Lb[b, 1] == 0.0 and Lb[b, 2] == 0.0 and math.copysign(1.0, Lb[b, 0]) > 0.0
+            and math.copysign(1.0, Lb[b, 1]) > 0.0 and math.copysign(1.0, Lb[b, 2]) > 0.0
+            and inertia[b, 0] > 0.0 and inertia[b, 1] > 0.0 and inertia[b, 2] > 0.0 and h > 0.0
+            and math.isfinite(h / inertia[b, 0]) and math.isfinite(h / inertia[b, 1])
+            and math.isfinite(h / inertia[b, 2])):
+        x, y, z, w = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+        x, y, z, w, l0, l1, l2 = _rot(0, 0.0, x, y, z, w, 0.0, 0.0, 0.0)
+        x, y, z, w, l0, l1, l2 = _rot(1, 0.0, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(2, 0.0, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(1, 0.0, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(0, 0.0, x, y, z, w, l0, l1, l2)
+        inv = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)  # (free_rotation_q's normalisation)
+        quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = x * inv, y * inv, z * inv, w * inv
+        Lb[b, 0], Lb[b, 1], Lb[b, 2] = l0, l1, l2
+    else:
+        free_rotation_b(b, quat, Lb, inertia, h)
+
+
 # without NRT: no atomic reference counts of the ~100 arrays it handles.  numba counts an
 # array's references each time an inlined helper binds it as an argument, and where the
 # helper branches (the impact bookkeeping) its pruning pass leaves the pairs in: two atomic
@@ -1232,11 +1274,11 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
                                     rec_sforce, rec_spoint, record_contacts)
                     continue
             if phase == 0:  # ---- pass 1
-                kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+                _kick_step(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
                 pos[b, 0] += dt * vel[b, 0]
                 pos[b, 1] += dt * vel[b, 1]
                 pos[b, 2] += dt * vel[b, 2]
-                free_rotation_b(b, quat, Lb, inertia, dt)
+                _turn_step(b, quat, Lb, inertia, dt)
                 matrix_b(b, quat, Rm)
                 act = near_list[b] != 0 or not skip_far
                 if not act:
@@ -1568,7 +1610,7 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
             torque[b, 0] = tx
             torque[b, 1] = ty
             torque[b, 2] = tz
-            kick_b(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+            _kick_step(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
             diss_total[b] += bout[b, O_DISS]
             # ---- checks
             if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
