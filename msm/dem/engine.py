@@ -1382,6 +1382,30 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
                     cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
                     dx, dy, dz = sph_d[s, 0], sph_d[s, 1], sph_d[s, 2]
                     rad = sph_rad[s]
+                    if ci < 0 and not has_mesh and pcount[s] == pcount[s + 1] and jcount[s] == jcount[s + 1]:
+                        # a sphere without pairs or mesh clear of every plane it may reach (most of a
+                        # body's by a plane): what the full treatment below does to it (histories
+                        # cleared, no force), without it (the same gaps, tested the same way)
+                        clear = True
+                        for p in range(P):
+                            if (reach_pl >> p) & 1 != 0:
+                                nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+                                gap = ((cx - pl_point[p, 0]) * nx + (cy - pl_point[p, 1]) * ny
+                                       + (cz - pl_point[p, 2]) * nz)
+                                if not (rad - gap <= 0.0):
+                                    clear = False
+                                    break
+                        if clear:
+                            for p in range(P):
+                                if (reach_pl >> p) & 1 != 0:
+                                    shear_pl[s, p, 0] = 0.0
+                                    shear_pl[s, p, 1] = 0.0
+                                    shear_pl[s, p, 2] = 0.0
+                                    shear_pl[s, p, 3] = 0.0
+                            sph_force[s, 0] = 0.0
+                            sph_force[s, 1] = 0.0
+                            sph_force[s, 2] = 0.0
+                            continue
                     fsx = fsy = fsz = 0.0
                     msx = msy = msz = 0.0
                     touched = False
@@ -1557,17 +1581,21 @@ def _body_range(b0, b1, phase, t0, s0, n_inner, countdown, stride, rec_time, dt,
                                         pair_q[k, Q_FN], pair_q[k, Q_D], pair_q[k, Q_DSJ], pair_q[k, Q_DD],
                                         rad * sph_rad[i] / (rad + sph_rad[i]), sph_point[s, 0], sph_point[s, 1],
                                         sph_point[s, 2], ev_key, ev_slot, ev_lost, ev_nopen)
-                    if not touched:
-                        fsx = fsy = fsz = 0.0
-                    sph_force[s, 0] = fsx
-                    sph_force[s, 1] = fsy
-                    sph_force[s, 2] = fsz
-                    fx += fsx
-                    fy += fsy
-                    fz += fsz
-                    tx += dy * fsz - dz * fsy + msx
-                    ty += dz * fsx - dx * fsz + msy
-                    tz += dx * fsy - dy * fsx + msz
+                    if touched:
+                        sph_force[s, 0] = fsx
+                        sph_force[s, 1] = fsy
+                        sph_force[s, 2] = fsz
+                        fx += fsx
+                        fy += fsy
+                        fz += fsz
+                        tx += dy * fsz - dz * fsy + msx
+                        ty += dz * fsx - dx * fsz + msy
+                        tz += dx * fsy - dy * fsx + msz
+                    else:  # no force, nothing to add: the sums start at +0 and never turn -0, and
+                        # adding +0 (what a zero force and moment add) changes no other number
+                        sph_force[s, 0] = 0.0
+                        sph_force[s, 1] = 0.0
+                        sph_force[s, 2] = 0.0
                 if ci >= 0:  # ---- the merged, curvature-corrected plane contacts
                     fx, fy, fz, tx, ty, tz, rtx, rty, rtz = _merged_planes(
                         law, b, dt, pos, vpred, wpred, Rm, inv_mass, inv_inertia, sph_first, sph_d, sph_x,
