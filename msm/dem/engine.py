@@ -1153,9 +1153,8 @@ def _turn_step(b, quat, Lb, inertia, h):
     dependent operations a step)."""
     if (Lb[b, 0] == 0.0 and Lb[b, 1] == 0.0 and Lb[b, 2] == 0.0 and math.copysign(1.0, Lb[b, 0]) > 0.0
             and math.copysign(1.0, Lb[b, 1]) > 0.0 and math.copysign(1.0, Lb[b, 2]) > 0.0
-            and inertia[b, 0] > 0.0 and inertia[b, 1] > 0.0 and inertia[b, 2] > 0.0 and h > 0.0
-            and math.isfinite(h / inertia[b, 0]) and math.isfinite(h / inertia[b, 1])
-            and math.isfinite(h / inertia[b, 2])):
+            and h > 0.0 and h < 1e300 * inertia[b, 0] and h < 1e300 * inertia[b, 1]
+            and h < 1e300 * inertia[b, 2]):  # (then h / i is finite and positive: h / i * (+0) is +0)
         x, y, z, w = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
         x, y, z, w, l0, l1, l2 = _rot(0, 0.0, x, y, z, w, 0.0, 0.0, 0.0)
         x, y, z, w, l0, l1, l2 = _rot(1, 0.0, x, y, z, w, l0, l1, l2)
