@@ -264,6 +264,47 @@ def test_column_union_streaming_merge_matches_sort_and_merge():
         np.testing.assert_array_equal(c[own_hi[:m], 2] + halves[own_hi[:m]], hi[:m])
 
 
+def test_row_unions_match_the_streaming_merge_bit_for_bit():
+    """The column kernels' row-binned union (one interval found by comparisons, else merge_chord) gives
+    merge_chord's intervals and owners on every column, exact and smoothed rims, for scattered balls
+    (several intervals a column), piled-up ones (one) and duplicated ones (tied ends)."""
+    from msm.massprops import column_union_intervals, merge_chord
+
+    rng = np.random.default_rng(5)
+    nx, ny, h, x0, y0 = 23, 19, 0.1, -1.1, -0.9
+    for trial in range(60):
+        n = int(rng.integers(1, 30))
+        spread = rng.choice([0.2, 0.6, 3.0])
+        c = np.c_[rng.normal(size=(n, 2)) * 0.5, rng.normal(size=n) * spread]
+        r = rng.uniform(0.05, 0.8, n)
+        if n > 3:
+            c[2], r[2] = c[0], r[0]
+            c[3, 2] = c[1, 2] + r[1] + r[3] - 1e-3  # chords of 1 and 3 nearly touch in z
+        rim = float(rng.choice([0.0, 0.5]))
+        boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = K._row_scratch(x0, y0, h, nx, ny, c, r, rim)
+        lo, hi = np.empty(n), np.empty(n)
+        own_lo, own_hi = np.empty(n, np.int64), np.empty(n, np.int64)
+        for i in range(nx):
+            px = x0 + i * h
+            K._row_unions(i, px, y0, h, c, r, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh)
+            for j in range(ny):
+                py = y0 + j * h
+                if rim == 0.0:
+                    m = column_union_intervals(px, py, c, r, lo, hi, own_lo, own_hi)
+                else:
+                    m = 0
+                    for s in range(n):
+                        half = K.smooth_half_chord(px, py, c, r, s, rim * r[s] * h)[0]
+                        if half > 0.0:
+                            m = merge_chord(lo, hi, own_lo, own_hi, m, c[s, 2] - half, c[s, 2] + half, s)
+                got = slice(ustart[j], ustart[j + 1])
+                assert ustart[j + 1] - ustart[j] == m, (trial, i, j)
+                np.testing.assert_array_equal(ulo[got], lo[:m])
+                np.testing.assert_array_equal(uhi[got], hi[:m])
+                np.testing.assert_array_equal(uol[got], own_lo[:m])
+                np.testing.assert_array_equal(uoh[got], own_hi[:m])
+
+
 def test_column_gradient_volumes_equal_column_overlap():
     from msm.fitting.methods import ColumnGrid
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .._jit import njit
 from ..dem.meshsurface import _tri_d2  # Ericson's point-triangle distance, one implementation
-from ..massprops import column_union_intervals, half_chord, merge_chord  # one merge of the balls on a column, shared
+from ..massprops import half_chord, merge_chord  # one merge of the balls on a column, shared
 
 
 @njit
@@ -179,30 +179,207 @@ def _measure(a, b, z0, h, counting):
 
 
 @njit
-def _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, counting):
-    """Per-column measures of shape, union and intersection, summed (see the two callers)."""
+def _footprints(x0, y0, h, nx, ny, centers, radii):
+    """Each ball's box of grid columns, rows ``boxes[0] <= i <= boxes[1]`` and columns
+    ``boxes[2] <= j <= boxes[3]`` ((4, n) int, clipped to the grid: empty where one ends before it
+    starts), and the sum of the boxes' widths in ``j`` (the most (ball, column) pairs of a row)."""
     n = radii.shape[0]
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    own_lo = np.empty(max(n, 1), np.int64)
-    own_hi = np.empty(max(n, 1), np.int64)
+    boxes = np.empty((4, n), np.int64)
+    width = 0
+    for s in range(n):
+        r = radii[s]
+        boxes[0, s] = max(0, int(np.ceil((centers[s, 0] - r - x0) / h)))
+        boxes[1, s] = min(nx - 1, int(np.floor((centers[s, 0] + r - x0) / h)))
+        boxes[2, s] = max(0, int(np.ceil((centers[s, 1] - r - y0) / h)))
+        boxes[3, s] = min(ny - 1, int(np.floor((centers[s, 1] + r - y0) / h)))
+        width += max(0, boxes[3, s] - boxes[2, s] + 1)
+    return boxes, width
+
+
+@njit
+def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh):
+    """The union's merged intervals on every column of row ``i`` (at ``x = px``).
+
+    The balls over the row are binned by column first, each column's in
+    index order, so a column looks only at the balls whose disc
+    ``q = r^2 - dx^2 - dy^2 > 0`` can reach it (the row's chord of the disc,
+    one column of margin; ``q`` is tested, computed as ``(r^2 - dx^2) - dy^2``,
+    the same bits as :func:`~msm.massprops.half_chord`'s).  A ball cuts
+    ``cz -+ half``, ``half = sqrt(q)`` where ``q >= wc2s[s]`` and the smooth
+    rim of :func:`smooth_half_chord` nearer the rim (``wc2s = 0``: the exact
+    chords).  Column ``j``'s intervals are ``ulo[t], uhi[t]`` for
+    ``ustart[j] <= t < ustart[j + 1]``, sorted, with the balls owning their
+    ends in ``uol``, ``uoh``: what :func:`~msm.massprops.merge_chord` gives for
+    the chords in index order, bit for bit.  When the chords chain into one
+    interval (nearly every column) its ends are the extreme chord ends, each
+    owned by the first ball reaching it, as merge_chord leaves them; that
+    takes a few comparisons per chord instead of merge_chord's insertions
+    (several times faster at 10 to 30 balls a column).  Otherwise the chords
+    are merged by merge_chord.
+
+    ``boxes`` is :func:`_footprints`'s ``(4, n)``; ``fs`` (5, n) float and
+    ``js`` (6, n) int scratch; ``cnt`` and ``ustart`` (ny + 1) int; ``ball``
+    and the outputs hold at least the sum of the boxes' widths.  Returns the
+    number of intervals in the row.
+    """
+    n = radii.shape[0]
+    ny = cnt.shape[0] - 1
+    qrow, ca, cb, lo, hi = fs[0], fs[1], fs[2], fs[3], fs[4]
+    ja, jb, cs, miss, own_lo, own_hi = js[0], js[1], js[2], js[3], js[4], js[5]
+    cnt[:] = 0
+    ustart[:] = 0
+    na = 0
+    for s in range(n):
+        ja[s] = 1
+        jb[s] = 0
+        if i < boxes[0, s] or i > boxes[1, s]:
+            continue
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        qrow[s] = q0
+        if q0 <= 0.0:  # then q = q0 - dy^2 <= 0 on every column of the row
+            continue
+        w = np.sqrt(q0)
+        ja[s] = max(boxes[2, s], int(np.floor((centers[s, 1] - w - y0) / h)))
+        jb[s] = min(boxes[3, s], int(np.ceil((centers[s, 1] + w - y0) / h)))
+        for j in range(ja[s], jb[s] + 1):
+            cnt[j + 1] += 1
+            na += 1
+    if na == 0:
+        return 0
+    for j in range(ny):
+        cnt[j + 1] += cnt[j]
+        ustart[j] = cnt[j]  # the fill pointers, reset below
+    for s in range(n):
+        for j in range(ja[s], jb[s] + 1):
+            ball[ustart[j]] = s
+            ustart[j] += 1
+    pos = 0
+    for j in range(ny):
+        ustart[j] = pos
+        k = 0
+        zl = 0.0
+        zh = 0.0
+        ol = 0
+        oh = 0
+        py = y0 + j * h
+        for q in range(cnt[j], cnt[j + 1]):
+            s = ball[q]
+            dy = py - centers[s, 1]
+            qq = qrow[s] - dy * dy
+            if qq <= 0.0:
+                continue
+            wc2 = wc2s[s]
+            if qq >= wc2:
+                half = np.sqrt(qq)
+            else:
+                wc = np.sqrt(wc2)
+                half = 1.5 * qq / wc - 0.5 * qq * qq / (wc2 * wc)
+            if half > 0.0:
+                a = centers[s, 2] - half
+                b = centers[s, 2] + half
+                ca[k] = a
+                cb[k] = b
+                cs[k] = s
+                if k == 0:
+                    zl = a
+                    zh = b
+                    ol = s
+                    oh = s
+                else:
+                    if a < zl:
+                        zl = a
+                        ol = s
+                    if b > zh:
+                        zh = b
+                        oh = s
+                k += 1
+        if k == 0:
+            continue
+        # do the chords chain into one interval (closed: touching ones join, as in merge_chord)?
+        clo = ca[0]
+        chi = cb[0]
+        nmiss = 0
+        for t in range(1, k):
+            if ca[t] <= chi and cb[t] >= clo:
+                clo = min(clo, ca[t])
+                chi = max(chi, cb[t])
+            else:
+                miss[nmiss] = t
+                nmiss += 1
+        while nmiss > 0:
+            left = 0
+            for u in range(nmiss):
+                t = miss[u]
+                if ca[t] <= chi and cb[t] >= clo:
+                    clo = min(clo, ca[t])
+                    chi = max(chi, cb[t])
+                else:
+                    miss[left] = t
+                    left += 1
+            if left == nmiss:
+                break
+            nmiss = left
+        if nmiss == 0:
+            ulo[pos] = zl
+            uhi[pos] = zh
+            uol[pos] = ol
+            uoh[pos] = oh
+            pos += 1
+            continue
+        m = 0
+        for t in range(k):
+            m = merge_chord(lo, hi, own_lo, own_hi, m, ca[t], cb[t], cs[t])
+        for t in range(m):
+            ulo[pos] = lo[t]
+            uhi[pos] = hi[t]
+            uol[pos] = own_lo[t]
+            uoh[pos] = own_hi[t]
+            pos += 1
+    ustart[ny] = pos
+    return pos
+
+
+@njit
+def _row_scratch(x0, y0, h, nx, ny, centers, radii, rim):
+    """The arrays :func:`_row_unions` works in: boxes, ``wc2s = rim r h``, scratch, bins and outputs."""
+    boxes, width = _footprints(x0, y0, h, nx, ny, centers, radii)
+    n = radii.shape[0]
+    nb = max(n, 1)
+    wc2s = np.zeros(nb)
+    for s in range(n):
+        wc2s[s] = rim * radii[s] * h
+    cap = max(width, 1)
+    return (boxes, wc2s, np.empty((5, nb)), np.empty((6, nb), np.int64), np.zeros(ny + 1, np.int64),
+            np.empty(cap, np.int64), np.zeros(ny + 1, np.int64), np.empty(cap), np.empty(cap),
+            np.empty(cap, np.int64), np.empty(cap, np.int64))
+
+
+@njit
+def _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, counting):
+    """Per-column measures of shape, union and intersection, summed (see the two callers).
+
+    The union per column is :func:`_row_unions`'s, the intervals of
+    :func:`~msm.massprops.column_union_intervals` bit for bit.
+    """
+    boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
+                                                                              0.0)
     vs = 0.0
     vu = 0.0
     vi = 0.0
     for i in range(nx):
         px = x0 + i * h
+        _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh)
         for j in range(ny):
-            py = y0 + j * h
             c = i * ny + j
             a = start[c]
             npair = (start[c + 1] - a) // 2
             for p in range(npair):
                 vs += _measure(z[a + 2 * p], z[a + 2 * p + 1], z0, h, counting)
-            m = column_union_intervals(px, py, centers, radii, lo, hi, own_lo, own_hi)
-            for q in range(m):
-                vu += _measure(lo[q], hi[q], z0, h, counting)
+            for q in range(ustart[j], ustart[j + 1]):
+                vu += _measure(ulo[q], uhi[q], z0, h, counting)
                 for p in range(npair):
-                    vi += _measure(max(z[a + 2 * p], lo[q]), min(z[a + 2 * p + 1], hi[q]), z0, h, counting)
+                    vi += _measure(max(z[a + 2 * p], ulo[q]), min(z[a + 2 * p + 1], uhi[q]), z0, h, counting)
     return vs, vu, vi
 
 
@@ -515,8 +692,9 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     ``(cx, cy), cz, r``; an end counts for the intersection when it lies
     inside the shape.
 
-    Balls are binned by footprint first: the cost is the footprint area of
-    the balls, not ``n`` times the columns.
+    The union per column is :func:`_row_unions`'s (balls binned by row and
+    column, so the cost is the footprint area of the balls, not ``n`` times
+    the columns; one interval found by comparisons where the chords chain).
 
     Returns
     -------
@@ -526,35 +704,8 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
     n = radii.shape[0]
-    ncol = nx * ny
-    cnt = np.zeros(ncol + 1, np.int64)
-    i0s = np.empty(n, np.int64)
-    i1s = np.empty(n, np.int64)
-    j0s = np.empty(n, np.int64)
-    j1s = np.empty(n, np.int64)
-    for s in range(n):
-        r = radii[s]
-        i0s[s] = max(0, int(np.ceil((centers[s, 0] - r - x0) / h)))
-        i1s[s] = min(nx - 1, int(np.floor((centers[s, 0] + r - x0) / h)))
-        j0s[s] = max(0, int(np.ceil((centers[s, 1] - r - y0) / h)))
-        j1s[s] = min(ny - 1, int(np.floor((centers[s, 1] + r - y0) / h)))
-        for i in range(i0s[s], i1s[s] + 1):
-            for j in range(j0s[s], j1s[s] + 1):
-                cnt[i * ny + j + 1] += 1
-    for k in range(ncol):
-        cnt[k + 1] += cnt[k]
-    ball = np.empty(cnt[ncol], np.int64)
-    fill = cnt[:-1].copy()
-    for s in range(n):
-        for i in range(i0s[s], i1s[s] + 1):
-            for j in range(j0s[s], j1s[s] + 1):
-                k = i * ny + j
-                ball[fill[k]] = s
-                fill[k] += 1
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    own_lo = np.empty(max(n, 1), np.int64)
-    own_hi = np.empty(max(n, 1), np.int64)
+    boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
+                                                                              rim)
     gu = np.zeros((n, 4))
     gi = np.zeros((n, 4))
     vs = _inside_length(start, z)
@@ -562,37 +713,32 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     vi = 0.0
     for i in range(nx):
         px = x0 + i * h
+        # the union's intervals on the row's columns (smoothed rims with rim > 0), with the balls owning
+        # each end
+        if _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol,
+                       uoh) == 0:
+            continue
         for j in range(ny):
-            c = i * ny + j
-            if cnt[c + 1] == cnt[c]:
+            if ustart[j + 1] == ustart[j]:
                 continue
             py = y0 + j * h
+            c = i * ny + j
             a0 = start[c]
             npair = (start[c + 1] - a0) // 2
-            # the union's intervals, kept merged and sorted as the chords come (merge_chord), with the
-            # balls owning each end
-            m = 0
-            for q in range(cnt[c], cnt[c + 1]):
-                s = ball[q]
-                half, _ = smooth_half_chord(px, py, centers, radii, s, rim * radii[s] * h)
-                if half > 0.0:
-                    m = merge_chord(lo, hi, own_lo, own_hi, m, centers[s, 2] - half, centers[s, 2] + half, s)
-            if m == 0:
-                continue
-            for q in range(m):
-                vu += hi[q] - lo[q]
+            for q in range(ustart[j], ustart[j + 1]):
+                vu += uhi[q] - ulo[q]
                 in_lo = False
                 in_hi = False
                 for p in range(npair):
                     za = z[a0 + 2 * p]
                     zb = z[a0 + 2 * p + 1]
-                    vi += _overlap(za, zb, lo[q], hi[q])
-                    if za < lo[q] < zb:
+                    vi += _overlap(za, zb, ulo[q], uhi[q])
+                    if za < ulo[q] < zb:
                         in_lo = True
-                    if za < hi[q] < zb:
+                    if za < uhi[q] < zb:
                         in_hi = True
                 for e in range(2):
-                    s = own_lo[q] if e == 0 else own_hi[q]
+                    s = uol[q] if e == 0 else uoh[q]
                     dx = px - centers[s, 0]
                     dy = py - centers[s, 1]
                     r = radii[s]
