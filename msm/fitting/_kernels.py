@@ -200,35 +200,45 @@ def _footprints(x0, y0, h, nx, ny, centers, radii):
 def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh):
     """The union's merged intervals on every column of row ``i`` (at ``x = px``).
 
-    The balls over the row are binned by column first, each column's in
-    index order, so a column looks only at the balls whose disc
-    ``q = r^2 - dx^2 - dy^2 > 0`` can reach it (the row's chord of the disc,
-    one column of margin; ``q`` is tested, computed as ``(r^2 - dx^2) - dy^2``,
-    the same bits as :func:`~msm.massprops.half_chord`'s).  A ball cuts
-    ``cz -+ half``, ``half = sqrt(q)`` where ``q >= wc2s[s]`` and the smooth
-    rim of :func:`smooth_half_chord` nearer the rim (``wc2s = 0``: the exact
-    chords).  Column ``j``'s intervals are ``ulo[t], uhi[t]`` for
+    The balls over the row are taken in index order, each over the columns
+    its disc ``q = r^2 - dx^2 - dy^2 > 0`` can reach (the row's chord of the
+    disc, one column of margin; ``q`` is tested, computed as
+    ``(r^2 - dx^2) - dy^2``, the same bits as :func:`~msm.massprops.half_chord`'s).
+    A ball cuts ``cz -+ half``, ``half = sqrt(q)`` where ``q >= wc2s[s]`` and
+    the smooth rim of :func:`smooth_half_chord` nearer the rim (``wc2s = 0``:
+    the exact chords).  Column ``j``'s intervals are ``ulo[t], uhi[t]`` for
     ``ustart[j] <= t < ustart[j + 1]``, sorted, with the balls owning their
     ends in ``uol``, ``uoh``: what :func:`~msm.massprops.merge_chord` gives for
-    the chords in index order, bit for bit.  When the chords chain into one
-    interval (nearly every column) its ends are the extreme chord ends, each
-    owned by the first ball reaching it, as merge_chord leaves them; that
-    takes a few comparisons per chord instead of merge_chord's insertions
-    (several times faster at 10 to 30 balls a column).  Otherwise the chords
-    are merged by merge_chord.
+    the column's chords in index order, bit for bit.  Where the chords chain
+    into one interval (nearly every column) its ends are the extreme chord
+    ends, each owned by the first ball reaching it, as merge_chord leaves
+    them: each column keeps those and the chain grown from its first chord,
+    and the chords that miss the chain are tried again once all have come (a
+    few comparisons per chord instead of merge_chord's insertions, six to
+    eight times faster at 10 to 30 balls a column).  A column whose chords do
+    not chain is merged by merge_chord.
 
-    ``boxes`` is :func:`_footprints`'s ``(4, n)``; ``fs`` (5, n) float and
-    ``js`` (6, n) int scratch; ``cnt`` and ``ustart`` (ny + 1) int; ``ball``
-    and the outputs hold at least the sum of the boxes' widths.  Returns the
-    number of intervals in the row.
+    ``boxes`` is :func:`_footprints`'s ``(4, n)``; the rest is
+    :func:`_row_scratch`'s.  Returns the number of intervals in the row.
     """
     n = radii.shape[0]
     ny = cnt.shape[0] - 1
-    qrow, ca, cb, lo, hi = fs[0], fs[1], fs[2], fs[3], fs[4]
-    ja, jb, cs, miss, own_lo, own_hi = js[0], js[1], js[2], js[3], js[4], js[5]
-    cnt[:] = 0
-    ustart[:] = 0
-    na = 0
+    qrow, lo, hi = fs[0], fs[1], fs[2]
+    ja, jb, own_lo, own_hi = js[0], js[1], js[2], js[3]
+    # per-column state: chords so far, extreme ends and their owners, the chain from the first chord
+    k = cnt[:ny]
+    k[:] = 0
+    zl = fs[3, :ny]
+    zh = fs[4, :ny]
+    cl = fs[5, :ny]
+    ch = fs[6, :ny]
+    ol = js[4, :ny]
+    oh = js[5, :ny]
+    bad = js[6, :ny]
+    ma = uhi  # chords that missed their column's chain: (column, lower, upper), in the output's room
+    mb = ulo  # (at most the row's pairs) until the intervals are written
+    mj = ball
+    nm = 0
     for s in range(n):
         ja[s] = 1
         jb[s] = 0
@@ -237,34 +247,87 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         dx = px - centers[s, 0]
         q0 = radii[s] * radii[s] - dx * dx
         qrow[s] = q0
-        if q0 <= 0.0:  # then q = q0 - dy^2 <= 0 on every column of the row
+        if q0 <= 0.0:
             continue
         w = np.sqrt(q0)
         ja[s] = max(boxes[2, s], int(np.floor((centers[s, 1] - w - y0) / h)))
         jb[s] = min(boxes[3, s], int(np.ceil((centers[s, 1] + w - y0) / h)))
+        cy = centers[s, 1]
+        cz = centers[s, 2]
+        wc2 = wc2s[s]
         for j in range(ja[s], jb[s] + 1):
-            cnt[j + 1] += 1
-            na += 1
-    if na == 0:
-        return 0
-    for j in range(ny):
-        cnt[j + 1] += cnt[j]
-        ustart[j] = cnt[j]  # the fill pointers, reset below
-    for s in range(n):
-        for j in range(ja[s], jb[s] + 1):
-            ball[ustart[j]] = s
-            ustart[j] += 1
+            dy = (y0 + j * h) - cy
+            qq = q0 - dy * dy
+            if qq <= 0.0:
+                continue
+            if qq >= wc2:
+                half = np.sqrt(qq)
+            else:
+                wc = np.sqrt(wc2)
+                half = 1.5 * qq / wc - 0.5 * qq * qq / (wc2 * wc)
+            if half > 0.0:
+                a = cz - half
+                b = cz + half
+                if k[j] == 0:
+                    zl[j] = a
+                    zh[j] = b
+                    ol[j] = s
+                    oh[j] = s
+                    cl[j] = a
+                    ch[j] = b
+                else:
+                    if a < zl[j]:
+                        zl[j] = a
+                        ol[j] = s
+                    if b > zh[j]:
+                        zh[j] = b
+                        oh[j] = s
+                    if a <= ch[j] and b >= cl[j]:
+                        cl[j] = min(cl[j], a)
+                        ch[j] = max(ch[j], b)
+                    else:
+                        ma[nm] = a
+                        mb[nm] = b
+                        mj[nm] = j
+                        nm += 1
+                k[j] += 1
+    while nm > 0:
+        left = 0
+        for u in range(nm):
+            j = mj[u]
+            a = ma[u]
+            b = mb[u]
+            if a <= ch[j] and b >= cl[j]:
+                cl[j] = min(cl[j], a)
+                ch[j] = max(ch[j], b)
+            else:
+                ma[left] = a
+                mb[left] = b
+                mj[left] = j
+                left += 1
+        if left == nm:
+            break
+        nm = left
+    bad[:] = 0
+    for u in range(nm):
+        bad[mj[u]] = 1
     pos = 0
     for j in range(ny):
         ustart[j] = pos
-        k = 0
-        zl = 0.0
-        zh = 0.0
-        ol = 0
-        oh = 0
+        if k[j] == 0:
+            continue
+        if bad[j] == 0:
+            ulo[pos] = zl[j]
+            uhi[pos] = zh[j]
+            uol[pos] = ol[j]
+            uoh[pos] = oh[j]
+            pos += 1
+            continue
         py = y0 + j * h
-        for q in range(cnt[j], cnt[j + 1]):
-            s = ball[q]
+        m = 0
+        for s in range(n):
+            if j < ja[s] or j > jb[s]:
+                continue
             dy = py - centers[s, 1]
             qq = qrow[s] - dy * dy
             if qq <= 0.0:
@@ -276,60 +339,7 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
                 wc = np.sqrt(wc2)
                 half = 1.5 * qq / wc - 0.5 * qq * qq / (wc2 * wc)
             if half > 0.0:
-                a = centers[s, 2] - half
-                b = centers[s, 2] + half
-                ca[k] = a
-                cb[k] = b
-                cs[k] = s
-                if k == 0:
-                    zl = a
-                    zh = b
-                    ol = s
-                    oh = s
-                else:
-                    if a < zl:
-                        zl = a
-                        ol = s
-                    if b > zh:
-                        zh = b
-                        oh = s
-                k += 1
-        if k == 0:
-            continue
-        # do the chords chain into one interval (closed: touching ones join, as in merge_chord)?
-        clo = ca[0]
-        chi = cb[0]
-        nmiss = 0
-        for t in range(1, k):
-            if ca[t] <= chi and cb[t] >= clo:
-                clo = min(clo, ca[t])
-                chi = max(chi, cb[t])
-            else:
-                miss[nmiss] = t
-                nmiss += 1
-        while nmiss > 0:
-            left = 0
-            for u in range(nmiss):
-                t = miss[u]
-                if ca[t] <= chi and cb[t] >= clo:
-                    clo = min(clo, ca[t])
-                    chi = max(chi, cb[t])
-                else:
-                    miss[left] = t
-                    left += 1
-            if left == nmiss:
-                break
-            nmiss = left
-        if nmiss == 0:
-            ulo[pos] = zl
-            uhi[pos] = zh
-            uol[pos] = ol
-            uoh[pos] = oh
-            pos += 1
-            continue
-        m = 0
-        for t in range(k):
-            m = merge_chord(lo, hi, own_lo, own_hi, m, ca[t], cb[t], cs[t])
+                m = merge_chord(lo, hi, own_lo, own_hi, m, centers[s, 2] - half, centers[s, 2] + half, s)
         for t in range(m):
             ulo[pos] = lo[t]
             uhi[pos] = hi[t]
@@ -342,15 +352,16 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
 
 @njit
 def _row_scratch(x0, y0, h, nx, ny, centers, radii, rim):
-    """The arrays :func:`_row_unions` works in: boxes, ``wc2s = rim r h``, scratch, bins and outputs."""
+    """The arrays :func:`_row_unions` works in: boxes, ``wc2s = rim r h``, per-ball and per-column
+    scratch, counts, and room for a row's (ball, column) pairs (missed chords, then the intervals)."""
     boxes, width = _footprints(x0, y0, h, nx, ny, centers, radii)
     n = radii.shape[0]
-    nb = max(n, 1)
-    wc2s = np.zeros(nb)
+    nb = max(n, 1, ny)
+    wc2s = np.zeros(max(n, 1))
     for s in range(n):
         wc2s[s] = rim * radii[s] * h
     cap = max(width, 1)
-    return (boxes, wc2s, np.empty((5, nb)), np.empty((6, nb), np.int64), np.zeros(ny + 1, np.int64),
+    return (boxes, wc2s, np.empty((7, nb)), np.empty((7, nb), np.int64), np.zeros(ny + 1, np.int64),
             np.empty(cap, np.int64), np.zeros(ny + 1, np.int64), np.empty(cap), np.empty(cap),
             np.empty(cap, np.int64), np.empty(cap, np.int64))
 
