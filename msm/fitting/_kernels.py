@@ -235,6 +235,7 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     ol = js[4, :ny]
     oh = js[5, :ny]
     bad = js[6, :ny]
+    hv = fs[7, :ny]
     ma = uhi  # chords that missed their column's chain: (column, lower, upper), in the output's room
     mb = ulo  # (at most the row's pairs) until the intervals are written
     mj = ball
@@ -255,16 +256,19 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         cy = centers[s, 1]
         cz = centers[s, 2]
         wc2 = wc2s[s]
+        # the rim's divisors (unused without a rim: any positive number)
+        wcd = np.sqrt(wc2) if wc2 > 0.0 else 1.0
+        wc3 = wc2 * wcd if wc2 > 0.0 else 1.0
+        # the half chords first, branch-free (a loop the compiler vectorises; the unused branch's
+        # value, a nan where q < 0, is discarded), then the columns' state
         for j in range(ja[s], jb[s] + 1):
             dy = (y0 + j * h) - cy
             qq = q0 - dy * dy
-            if qq <= 0.0:
-                continue
-            if qq >= wc2:
-                half = np.sqrt(qq)
-            else:
-                wc = np.sqrt(wc2)
-                half = 1.5 * qq / wc - 0.5 * qq * qq / (wc2 * wc)
+            hs = np.sqrt(qq)
+            hp = 1.5 * qq / wcd - 0.5 * qq * qq / wc3
+            hv[j] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
+        for j in range(ja[s], jb[s] + 1):
+            half = hv[j]
             if half > 0.0:
                 a = cz - half
                 b = cz + half
@@ -361,7 +365,7 @@ def _row_scratch(x0, y0, h, nx, ny, centers, radii, rim):
     for s in range(n):
         wc2s[s] = rim * radii[s] * h
     cap = max(width, 1)
-    return (boxes, wc2s, np.empty((7, nb)), np.empty((7, nb), np.int64), np.zeros(ny + 1, np.int64),
+    return (boxes, wc2s, np.empty((8, nb)), np.empty((7, nb), np.int64), np.zeros(ny + 1, np.int64),
             np.empty(cap, np.int64), np.zeros(ny + 1, np.int64), np.empty(cap), np.empty(cap),
             np.empty(cap, np.int64), np.empty(cap, np.int64))
 
