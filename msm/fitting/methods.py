@@ -524,25 +524,25 @@ class ColumnGrid:
 
         def value_and_grad(x):
             f, g = self.value_and_grad(x, n, rim)
-            return f, g * move
+            return (f, g) if free is None else (f, g * move)
 
         f, g = value_and_grad(x)
-        S, Y = [], []
+        S, Y, YS = [], [], []  # steps, gradient changes and their products y @ s (kept: the same value each use)
         step0 = 0.05 * float(np.mean(r))
         stall = 0
         for _ in range(int(iters)):
             q = g.copy()  # L-BFGS two-loop recursion
             alpha = []
-            for s, y in zip(reversed(S), reversed(Y)):
-                a = (s @ q) / (y @ s)
+            for s, y, ys in zip(reversed(S), reversed(Y), reversed(YS)):
+                a = (s @ q) / ys
                 alpha.append(a)
                 q -= a * y
             q *= (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1]) if S else step0 / (np.abs(g).max() + 1e-300)
-            for (s, y), a in zip(zip(S, Y), reversed(alpha)):
-                q += (a - (y @ q) / (y @ s)) * s
+            for (s, y, ys), a in zip(zip(S, Y, YS), reversed(alpha)):
+                q += (a - (y @ q) / ys) * s
             d = -q
             if g @ d >= 0.0:
-                S, Y = [], []
+                S, Y, YS = [], [], []
                 d = -g * step0 / (np.abs(g).max() + 1e-300)
             t = 1.0
             for _ in range(12):
@@ -556,15 +556,17 @@ class ColumnGrid:
             else:
                 if not S:
                     break
-                S, Y = [], []
+                S, Y, YS = [], [], []
                 continue
             s, y = xn - x, gn - g
             if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
                 S.append(s)
                 Y.append(y)
+                YS.append(y @ s)
                 if len(S) > memory:
                     S.pop(0)
                     Y.pop(0)
+                    YS.pop(0)
             stall = stall + 1 if f - fn < ftol * abs(f) else 0
             x, f, g = xn, fn, gn
             if stall >= 5:
