@@ -574,3 +574,19 @@ def test_real_scans_meet_target(name):
     assert rep.iou >= 0.95, rep.table()
     assert abs(rep.volume_ratio - 1) < 0.03
     assert rep.inertia_error_pct < 5
+
+
+def test_greedy_ball_counts_match_a_voxel_by_voxel_reference():
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        shp = tuple(int(v) for v in rng.integers(4, 25, 3))
+        inside = rng.random(shp) < 0.7
+        covered = rng.random(shp) < 0.3
+        ci, cj, ck = (int(rng.integers(-3, s + 3)) for s in shp)
+        rv = float(rng.choice([rng.uniform(0.3, 12.0), float(rng.integers(1, 10)), np.sqrt(float(rng.integers(1, 80)))]))
+        ii, jj, kk = np.indices(shp)
+        ball = (ii - ci) ** 2 + (jj - cj) ** 2 + (kk - ck) ** 2 <= rv * rv
+        assert K.ball_uncovered(covered, inside, ci, cj, ck, rv) == int((ball & inside & ~covered).sum())
+        marked = covered.copy()
+        K.ball_mark(marked, ci, cj, ck, rv)
+        np.testing.assert_array_equal(marked, covered | ball)

@@ -523,6 +523,18 @@ def soft_union_loss(params, pts, target, weight, eps, rmin):
 
 
 @njit
+def _k_reach(dj, r2):
+    """The largest ``t >= 0`` with ``dj + t * t <= r2`` (``dj`` an integer <= ``r2``): the ball's reach
+    along ``k`` on a ``(i, j)`` line, the same test as comparing each voxel."""
+    t = int(np.sqrt(max(r2 - dj, 0.0)))
+    while dj + (t + 1) * (t + 1) <= r2:
+        t += 1
+    while t > 0 and dj + t * t > r2:
+        t -= 1
+    return t
+
+
+@njit
 def ball_uncovered(covered, inside, ci, cj, ck, rv):
     """Number of inside, not yet covered voxels within ``rv`` voxels of (ci, cj, ck)."""
     nx, ny, nz = covered.shape
@@ -535,8 +547,9 @@ def ball_uncovered(covered, inside, ci, cj, ck, rv):
             dj = di + (j - cj) * (j - cj)
             if dj > r2:
                 continue
-            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
-                if dj + (k - ck) * (k - ck) <= r2 and inside[i, j, k] and not covered[i, j, k]:
+            t = _k_reach(dj, r2)
+            for k in range(max(0, ck - t), min(nz, ck + t + 1)):
+                if inside[i, j, k] and not covered[i, j, k]:
                     cnt += 1
     return cnt
 
@@ -553,9 +566,9 @@ def ball_mark(covered, ci, cj, ck, rv):
             dj = di + (j - cj) * (j - cj)
             if dj > r2:
                 continue
-            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
-                if dj + (k - ck) * (k - ck) <= r2:
-                    covered[i, j, k] = True
+            t = _k_reach(dj, r2)
+            for k in range(max(0, ck - t), min(nz, ck + t + 1)):
+                covered[i, j, k] = True
 
 
 @njit
