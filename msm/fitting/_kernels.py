@@ -597,14 +597,21 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
     loss = 0.0
     cut = 6.0 * eps
     lo = np.empty(n)
+    sdv = np.empty(n)
     cand = np.empty(n, np.int64)
+    kx = np.empty(n)  # the block's candidates' centres and radii (at least rmin), contiguous
+    ky = np.empty(n)
+    kz = np.empty(n)
+    kr = np.empty(n)
     for b in range(bstart.shape[0] - 1):
         rho = brad[b]
         up = np.inf
         low = np.inf
-        for i in range(n):
+        for i in range(n):  # branch-free, so vectorised; then the bounds
             d2, r = _ball_d2(params, n, i, bcen[b, 0], bcen[b, 1], bcen[b, 2], rmin)
-            sd = np.sqrt(d2) - r
+            sdv[i] = np.sqrt(d2) - r
+        for i in range(n):
+            sd = sdv[i]
             lo[i] = sd - rho
             if sd + rho < up:
                 up = sd + rho  # no point of the block is farther than this from the union
@@ -626,6 +633,13 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
                 if lo[i] < lo[cand[0]]:  # the nearest ball first: its distance prunes the others sooner
                     cand[m - 1] = cand[0]
                     cand[0] = i
+        for a in range(m):
+            i = cand[a]
+            kx[a] = params[3 * i]
+            ky[a] = params[3 * i + 1]
+            kz[a] = params[3 * i + 2]
+            rr = params[3 * n + i]
+            kr[a] = rr if rr >= rmin else rmin
         for p in range(p0, p1):
             x = pts[p, 0]
             y = pts[p, 1]
@@ -635,7 +649,11 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
             bd = 0.0
             for a in range(m):
                 i = cand[a]
-                d2, r = _ball_d2(params, n, i, x, y, zz, rmin)
+                ex = x - kx[a]  # _ball_d2's arithmetic
+                ey = y - ky[a]
+                ez = zz - kz[a]
+                d2 = ex * ex + ey * ey + ez * ez
+                r = kr[a]
                 # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
                 lim = best + r
                 if lim > 0.0 and d2 >= lim * lim:
