@@ -25,6 +25,29 @@ near N = 100" without figures), and no stored peer figure reaches msm's IoU
 at any N, so the target is msm's IoU (above every stored peer IoU) within
 the slowest peer time the issue gives at N = 100, 3 CPU s.
 
+Session 5 figures (one sitting, load average 5.8 to 7.3, medians of 3, the
+code before (799eafe) and after run in turn; the same spheres bit for bit in
+all 41 fits of this benchmark's table and --speed; README table): N = 5 to
+20 0.60 to 1.08 CPU s (were 0.72 to 2.54), N = 50 1.63 to 2.62 s (were 4.25
+to 11.05), N = 100 3.64 to 4.40 s (were 11.74 to 18.29), strawberry
+included.  The column kernels find a column's union by comparisons where its
+chords chain (column_iou_grad 21 -> 2.4 ms at the apple's N = 100 polish
+layout), the soft loss reads contiguous candidates, the greedy cover counts
+line by line.  Where an N = 100 fit's CPU goes now (apple, load 7, 4.1 s):
+exact-IoU refinement 1.96 s (681 gradients, 2.5 ms each; 1.9 of it in the
+revival rounds and the polish), soft voxel loss 0.92 (216 evaluations;
+coarse stage 0.80, fine stage 0.66 with their refinements), greedy orders
+0.35, report metrics 0.35 (surface distances 0.25), one-pass contributions
+0.13, k-means 0.11, voxel grids 0.10.  The L-BFGS line search takes about
+one evaluation a step (the apple's polish: 423 evaluations; the orange's at
+N = 50: 643 for its 600 steps), so fewer evaluations means fewer steps.
+Tried and not kept (session 5, load 7, single runs): the polish's first
+300 steps on the 100-column grid and the other 300 on the fine one (coarse
+to fine) lost IoU in 7 of the 16 N = 50 / 100 cases (up to 0.0016, the
+orange at N = 100; the scans' four largest losses) for 3.5% less CPU in all
+(within the noise); the one-pass contributions
+(column_unique) binned by row were no faster (its end sort dominates).
+
 Session 4 figures (2-core machine shared with other work, load average 4.8
 to 8.1; medians of 3, the code before and after interleaved in one sitting;
 the fits are the same bit for bit): N = 5 to 20 0.5 to 1.0 CPU s (were 0.6
