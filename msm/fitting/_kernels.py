@@ -20,7 +20,7 @@ import numpy as np
 
 from .._jit import njit
 from ..dem.meshsurface import _tri_d2  # Ericson's point-triangle distance, one implementation
-from ..massprops import column_union_intervals, half_chord, merge_chord  # one merge of the balls on a column, shared
+from ..massprops import half_chord, merge_chord  # one merge of the balls on a column, shared
 
 
 @njit
@@ -179,30 +179,222 @@ def _measure(a, b, z0, h, counting):
 
 
 @njit
-def _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, counting):
-    """Per-column measures of shape, union and intersection, summed (see the two callers)."""
+def _footprints(x0, y0, h, nx, ny, centers, radii):
+    """Each ball's box of grid columns, rows ``boxes[0] <= i <= boxes[1]`` and columns
+    ``boxes[2] <= j <= boxes[3]`` ((4, n) int, clipped to the grid: empty where one ends before it
+    starts), and the sum of the boxes' widths in ``j`` (the most (ball, column) pairs of a row)."""
     n = radii.shape[0]
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    own_lo = np.empty(max(n, 1), np.int64)
-    own_hi = np.empty(max(n, 1), np.int64)
+    boxes = np.empty((4, n), np.int64)
+    width = 0
+    for s in range(n):
+        r = radii[s]
+        boxes[0, s] = max(0, int(np.ceil((centers[s, 0] - r - x0) / h)))
+        boxes[1, s] = min(nx - 1, int(np.floor((centers[s, 0] + r - x0) / h)))
+        boxes[2, s] = max(0, int(np.ceil((centers[s, 1] - r - y0) / h)))
+        boxes[3, s] = min(ny - 1, int(np.floor((centers[s, 1] + r - y0) / h)))
+        width += max(0, boxes[3, s] - boxes[2, s] + 1)
+    return boxes, width
+
+
+@njit
+def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh):
+    """The union's merged intervals on every column of row ``i`` (at ``x = px``).
+
+    The balls over the row are taken in index order, each over the columns
+    its disc ``q = r^2 - dx^2 - dy^2 > 0`` can reach (the row's chord of the
+    disc, one column of margin; ``q`` is tested, computed as
+    ``(r^2 - dx^2) - dy^2``, the same bits as :func:`~msm.massprops.half_chord`'s).
+    A ball cuts ``cz -+ half``, ``half = sqrt(q)`` where ``q >= wc2s[s]`` and
+    the smooth rim of :func:`smooth_half_chord` nearer the rim (``wc2s = 0``:
+    the exact chords).  Column ``j``'s intervals are ``ulo[t], uhi[t]`` for
+    ``ustart[j] <= t < ustart[j + 1]``, sorted, with the balls owning their
+    ends in ``uol``, ``uoh``: what :func:`~msm.massprops.merge_chord` gives for
+    the column's chords in index order, bit for bit.  Where the chords chain
+    into one interval (nearly every column) its ends are the extreme chord
+    ends, each owned by the first ball reaching it, as merge_chord leaves
+    them: each column keeps those and the chain grown from its first chord,
+    and the chords that miss the chain are tried again once all have come (a
+    few comparisons per chord instead of merge_chord's insertions, six to
+    eight times faster at 10 to 30 balls a column).  A column whose chords do
+    not chain is merged by merge_chord.
+
+    ``boxes`` is :func:`_footprints`'s ``(4, n)``; the rest is
+    :func:`_row_scratch`'s.  Returns the number of intervals in the row.
+    """
+    n = radii.shape[0]
+    ny = cnt.shape[0] - 1
+    qrow, lo, hi = fs[0], fs[1], fs[2]
+    ja, jb, own_lo, own_hi = js[0], js[1], js[2], js[3]
+    # per-column state: chords so far, extreme ends and their owners, the chain from the first chord
+    k = cnt[:ny]
+    k[:] = 0
+    zl = fs[3, :ny]
+    zh = fs[4, :ny]
+    cl = fs[5, :ny]
+    ch = fs[6, :ny]
+    ol = js[4, :ny]
+    oh = js[5, :ny]
+    bad = js[6, :ny]
+    hv = fs[7, :ny]
+    ma = uhi  # chords that missed their column's chain: (column, lower, upper), in the output's room
+    mb = ulo  # (at most the row's pairs) until the intervals are written
+    mj = ball
+    nm = 0
+    for s in range(n):
+        ja[s] = 1
+        jb[s] = 0
+        if i < boxes[0, s] or i > boxes[1, s]:
+            continue
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        qrow[s] = q0
+        if q0 <= 0.0:
+            continue
+        w = np.sqrt(q0)
+        ja[s] = max(boxes[2, s], int(np.floor((centers[s, 1] - w - y0) / h)))
+        jb[s] = min(boxes[3, s], int(np.ceil((centers[s, 1] + w - y0) / h)))
+        cy = centers[s, 1]
+        cz = centers[s, 2]
+        wc2 = wc2s[s]
+        # the rim's divisors (unused without a rim: any positive number)
+        wcd = np.sqrt(wc2) if wc2 > 0.0 else 1.0
+        wc3 = wc2 * wcd if wc2 > 0.0 else 1.0
+        # the half chords first, branch-free (a loop the compiler vectorises; the unused branch's
+        # value, a nan where q < 0, is discarded), then the columns' state
+        for j in range(ja[s], jb[s] + 1):
+            dy = (y0 + j * h) - cy
+            qq = q0 - dy * dy
+            hs = np.sqrt(qq)
+            hp = 1.5 * qq / wcd - 0.5 * qq * qq / wc3
+            hv[j] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
+        for j in range(ja[s], jb[s] + 1):
+            half = hv[j]
+            if half > 0.0:
+                a = cz - half
+                b = cz + half
+                if k[j] == 0:
+                    zl[j] = a
+                    zh[j] = b
+                    ol[j] = s
+                    oh[j] = s
+                    cl[j] = a
+                    ch[j] = b
+                else:
+                    if a < zl[j]:
+                        zl[j] = a
+                        ol[j] = s
+                    if b > zh[j]:
+                        zh[j] = b
+                        oh[j] = s
+                    if a <= ch[j] and b >= cl[j]:
+                        cl[j] = min(cl[j], a)
+                        ch[j] = max(ch[j], b)
+                    else:
+                        ma[nm] = a
+                        mb[nm] = b
+                        mj[nm] = j
+                        nm += 1
+                k[j] += 1
+    while nm > 0:
+        left = 0
+        for u in range(nm):
+            j = mj[u]
+            a = ma[u]
+            b = mb[u]
+            if a <= ch[j] and b >= cl[j]:
+                cl[j] = min(cl[j], a)
+                ch[j] = max(ch[j], b)
+            else:
+                ma[left] = a
+                mb[left] = b
+                mj[left] = j
+                left += 1
+        if left == nm:
+            break
+        nm = left
+    bad[:] = 0
+    for u in range(nm):
+        bad[mj[u]] = 1
+    pos = 0
+    for j in range(ny):
+        ustart[j] = pos
+        if k[j] == 0:
+            continue
+        if bad[j] == 0:
+            ulo[pos] = zl[j]
+            uhi[pos] = zh[j]
+            uol[pos] = ol[j]
+            uoh[pos] = oh[j]
+            pos += 1
+            continue
+        py = y0 + j * h
+        m = 0
+        for s in range(n):
+            if j < ja[s] or j > jb[s]:
+                continue
+            dy = py - centers[s, 1]
+            qq = qrow[s] - dy * dy
+            if qq <= 0.0:
+                continue
+            wc2 = wc2s[s]
+            if qq >= wc2:
+                half = np.sqrt(qq)
+            else:
+                wc = np.sqrt(wc2)
+                half = 1.5 * qq / wc - 0.5 * qq * qq / (wc2 * wc)
+            if half > 0.0:
+                m = merge_chord(lo, hi, own_lo, own_hi, m, centers[s, 2] - half, centers[s, 2] + half, s)
+        for t in range(m):
+            ulo[pos] = lo[t]
+            uhi[pos] = hi[t]
+            uol[pos] = own_lo[t]
+            uoh[pos] = own_hi[t]
+            pos += 1
+    ustart[ny] = pos
+    return pos
+
+
+@njit
+def _row_scratch(x0, y0, h, nx, ny, centers, radii, rim):
+    """The arrays :func:`_row_unions` works in: boxes, ``wc2s = rim r h``, per-ball and per-column
+    scratch, counts, and room for a row's (ball, column) pairs (missed chords, then the intervals)."""
+    boxes, width = _footprints(x0, y0, h, nx, ny, centers, radii)
+    n = radii.shape[0]
+    nb = max(n, 1, ny)
+    wc2s = np.zeros(max(n, 1))
+    for s in range(n):
+        wc2s[s] = rim * radii[s] * h
+    cap = max(width, 1)
+    return (boxes, wc2s, np.empty((8, nb)), np.empty((7, nb), np.int64), np.zeros(ny + 1, np.int64),
+            np.empty(cap, np.int64), np.zeros(ny + 1, np.int64), np.empty(cap), np.empty(cap),
+            np.empty(cap, np.int64), np.empty(cap, np.int64))
+
+
+@njit
+def _column_sums(start, z, x0, y0, h, nx, ny, centers, radii, z0, counting):
+    """Per-column measures of shape, union and intersection, summed (see the two callers).
+
+    The union per column is :func:`_row_unions`'s, the intervals of
+    :func:`~msm.massprops.column_union_intervals` bit for bit.
+    """
+    boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
+                                                                              0.0)
     vs = 0.0
     vu = 0.0
     vi = 0.0
     for i in range(nx):
         px = x0 + i * h
+        _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh)
         for j in range(ny):
-            py = y0 + j * h
             c = i * ny + j
             a = start[c]
             npair = (start[c + 1] - a) // 2
             for p in range(npair):
                 vs += _measure(z[a + 2 * p], z[a + 2 * p + 1], z0, h, counting)
-            m = column_union_intervals(px, py, centers, radii, lo, hi, own_lo, own_hi)
-            for q in range(m):
-                vu += _measure(lo[q], hi[q], z0, h, counting)
+            for q in range(ustart[j], ustart[j + 1]):
+                vu += _measure(ulo[q], uhi[q], z0, h, counting)
                 for p in range(npair):
-                    vi += _measure(max(z[a + 2 * p], lo[q]), min(z[a + 2 * p + 1], hi[q]), z0, h, counting)
+                    vi += _measure(max(z[a + 2 * p], ulo[q]), min(z[a + 2 * p + 1], uhi[q]), z0, h, counting)
     return vs, vu, vi
 
 
@@ -331,6 +523,18 @@ def soft_union_loss(params, pts, target, weight, eps, rmin):
 
 
 @njit
+def _k_reach(dj, r2):
+    """The largest ``t >= 0`` with ``dj + t * t <= r2`` (``dj`` an integer <= ``r2``): the ball's reach
+    along ``k`` on a ``(i, j)`` line, the same test as comparing each voxel."""
+    t = int(np.sqrt(max(r2 - dj, 0.0)))
+    while dj + (t + 1) * (t + 1) <= r2:
+        t += 1
+    while t > 0 and dj + t * t > r2:
+        t -= 1
+    return t
+
+
+@njit
 def ball_uncovered(covered, inside, ci, cj, ck, rv):
     """Number of inside, not yet covered voxels within ``rv`` voxels of (ci, cj, ck)."""
     nx, ny, nz = covered.shape
@@ -343,8 +547,9 @@ def ball_uncovered(covered, inside, ci, cj, ck, rv):
             dj = di + (j - cj) * (j - cj)
             if dj > r2:
                 continue
-            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
-                if dj + (k - ck) * (k - ck) <= r2 and inside[i, j, k] and not covered[i, j, k]:
+            t = _k_reach(dj, r2)
+            for k in range(max(0, ck - t), min(nz, ck + t + 1)):
+                if inside[i, j, k] and not covered[i, j, k]:
                     cnt += 1
     return cnt
 
@@ -361,9 +566,9 @@ def ball_mark(covered, ci, cj, ck, rv):
             dj = di + (j - cj) * (j - cj)
             if dj > r2:
                 continue
-            for k in range(max(0, ck - ir), min(nz, ck + ir + 1)):
-                if dj + (k - ck) * (k - ck) <= r2:
-                    covered[i, j, k] = True
+            t = _k_reach(dj, r2)
+            for k in range(max(0, ck - t), min(nz, ck + t + 1)):
+                covered[i, j, k] = True
 
 
 @njit
@@ -392,14 +597,21 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
     loss = 0.0
     cut = 6.0 * eps
     lo = np.empty(n)
+    sdv = np.empty(n)
     cand = np.empty(n, np.int64)
+    kx = np.empty(n)  # the block's candidates' centres and radii (at least rmin), contiguous
+    ky = np.empty(n)
+    kz = np.empty(n)
+    kr = np.empty(n)
     for b in range(bstart.shape[0] - 1):
         rho = brad[b]
         up = np.inf
         low = np.inf
-        for i in range(n):
+        for i in range(n):  # branch-free, so vectorised; then the bounds
             d2, r = _ball_d2(params, n, i, bcen[b, 0], bcen[b, 1], bcen[b, 2], rmin)
-            sd = np.sqrt(d2) - r
+            sdv[i] = np.sqrt(d2) - r
+        for i in range(n):
+            sd = sdv[i]
             lo[i] = sd - rho
             if sd + rho < up:
                 up = sd + rho  # no point of the block is farther than this from the union
@@ -421,6 +633,13 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
                 if lo[i] < lo[cand[0]]:  # the nearest ball first: its distance prunes the others sooner
                     cand[m - 1] = cand[0]
                     cand[0] = i
+        for a in range(m):
+            i = cand[a]
+            kx[a] = params[3 * i]
+            ky[a] = params[3 * i + 1]
+            kz[a] = params[3 * i + 2]
+            rr = params[3 * n + i]
+            kr[a] = rr if rr >= rmin else rmin
         for p in range(p0, p1):
             x = pts[p, 0]
             y = pts[p, 1]
@@ -430,7 +649,11 @@ def min_union_loss(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
             bd = 0.0
             for a in range(m):
                 i = cand[a]
-                d2, r = _ball_d2(params, n, i, x, y, zz, rmin)
+                ex = x - kx[a]  # _ball_d2's arithmetic
+                ey = y - ky[a]
+                ez = zz - kz[a]
+                d2 = ex * ex + ey * ey + ez * ez
+                r = kr[a]
                 # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
                 lim = best + r
                 if lim > 0.0 and d2 >= lim * lim:
@@ -515,8 +738,9 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     ``(cx, cy), cz, r``; an end counts for the intersection when it lies
     inside the shape.
 
-    Balls are binned by footprint first: the cost is the footprint area of
-    the balls, not ``n`` times the columns.
+    The union per column is :func:`_row_unions`'s (balls binned by row and
+    column, so the cost is the footprint area of the balls, not ``n`` times
+    the columns; one interval found by comparisons where the chords chain).
 
     Returns
     -------
@@ -526,35 +750,8 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
     n = radii.shape[0]
-    ncol = nx * ny
-    cnt = np.zeros(ncol + 1, np.int64)
-    i0s = np.empty(n, np.int64)
-    i1s = np.empty(n, np.int64)
-    j0s = np.empty(n, np.int64)
-    j1s = np.empty(n, np.int64)
-    for s in range(n):
-        r = radii[s]
-        i0s[s] = max(0, int(np.ceil((centers[s, 0] - r - x0) / h)))
-        i1s[s] = min(nx - 1, int(np.floor((centers[s, 0] + r - x0) / h)))
-        j0s[s] = max(0, int(np.ceil((centers[s, 1] - r - y0) / h)))
-        j1s[s] = min(ny - 1, int(np.floor((centers[s, 1] + r - y0) / h)))
-        for i in range(i0s[s], i1s[s] + 1):
-            for j in range(j0s[s], j1s[s] + 1):
-                cnt[i * ny + j + 1] += 1
-    for k in range(ncol):
-        cnt[k + 1] += cnt[k]
-    ball = np.empty(cnt[ncol], np.int64)
-    fill = cnt[:-1].copy()
-    for s in range(n):
-        for i in range(i0s[s], i1s[s] + 1):
-            for j in range(j0s[s], j1s[s] + 1):
-                k = i * ny + j
-                ball[fill[k]] = s
-                fill[k] += 1
-    lo = np.empty(max(n, 1))
-    hi = np.empty(max(n, 1))
-    own_lo = np.empty(max(n, 1), np.int64)
-    own_hi = np.empty(max(n, 1), np.int64)
+    boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
+                                                                              rim)
     gu = np.zeros((n, 4))
     gi = np.zeros((n, 4))
     vs = _inside_length(start, z)
@@ -562,37 +759,32 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     vi = 0.0
     for i in range(nx):
         px = x0 + i * h
+        # the union's intervals on the row's columns (smoothed rims with rim > 0), with the balls owning
+        # each end
+        if _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol,
+                       uoh) == 0:
+            continue
         for j in range(ny):
-            c = i * ny + j
-            if cnt[c + 1] == cnt[c]:
+            if ustart[j + 1] == ustart[j]:
                 continue
             py = y0 + j * h
+            c = i * ny + j
             a0 = start[c]
             npair = (start[c + 1] - a0) // 2
-            # the union's intervals, kept merged and sorted as the chords come (merge_chord), with the
-            # balls owning each end
-            m = 0
-            for q in range(cnt[c], cnt[c + 1]):
-                s = ball[q]
-                half, _ = smooth_half_chord(px, py, centers, radii, s, rim * radii[s] * h)
-                if half > 0.0:
-                    m = merge_chord(lo, hi, own_lo, own_hi, m, centers[s, 2] - half, centers[s, 2] + half, s)
-            if m == 0:
-                continue
-            for q in range(m):
-                vu += hi[q] - lo[q]
+            for q in range(ustart[j], ustart[j + 1]):
+                vu += uhi[q] - ulo[q]
                 in_lo = False
                 in_hi = False
                 for p in range(npair):
                     za = z[a0 + 2 * p]
                     zb = z[a0 + 2 * p + 1]
-                    vi += _overlap(za, zb, lo[q], hi[q])
-                    if za < lo[q] < zb:
+                    vi += _overlap(za, zb, ulo[q], uhi[q])
+                    if za < ulo[q] < zb:
                         in_lo = True
-                    if za < hi[q] < zb:
+                    if za < uhi[q] < zb:
                         in_hi = True
                 for e in range(2):
-                    s = own_lo[q] if e == 0 else own_hi[q]
+                    s = uol[q] if e == 0 else uoh[q]
                     dx = px - centers[s, 0]
                     dy = py - centers[s, 1]
                     r = radii[s]
