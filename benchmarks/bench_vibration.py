@@ -278,19 +278,12 @@ def main():
         for label, kw in (("as above", {}), ("automatic step", {"impact_speed": None}),
                           ("contact events off", {"contact_events": False}), ("2 threads", {"threads": 2}),
                           (f"skin {0.5 * rmax * 1e3:.1f} mm (the old default)", {"skin": 0.5 * rmax}),
-                          ("skin 8 mm", {"skin": 0.008}), ("skin 2 mm", {"skin": 0.002}),
-                          ("passes unblocked (one block)", {"block": 0})):
-            from msm.dem import scene_run
-
-            block = kw.pop("block", None)
-            saved, scene_run.BLOCK_SPHERES = scene_run.BLOCK_SPHERES, (scene_run.BLOCK_SPHERES if block is None
-                                                                        else block)
+                          ("skin 8 mm", {"skin": 0.008}), ("skin 2 mm", {"skin": 0.002})):
             kw.setdefault("skin", a.skin)
             kw.setdefault("impact_speed", v_imp)
             sc = copy.deepcopy(boxes[k])
             span = min(short, 0.05) if "threads" in kw else short  # (two threads on a shared 2-core machine spin)
             tr, cpu, wall = vibrate(sc, span, **kw)
-            scene_run.BLOCK_SPHERES = saved
             S = k * apple.n
             print(f"  {label}: {span:g} s, dt {tr.params['dt'] * 1e6:.1f} us, {cpu:.2f} CPU-s, {wall:.2f} wall-s, "
                   f"{S * span / tr.params['dt'] / cpu / 1e6:.2f} M sub-sphere steps/CPU-s, "

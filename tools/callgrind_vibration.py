@@ -45,16 +45,7 @@ def main():
     ap.add_argument("steps", type=int, nargs="?", default=400)
     ap.add_argument("--prepare", action="store_true", help="settle the box 0.6 s and pickle it")
     ap.add_argument("--tiled", action="store_true", help="with --prepare: the 100-apple box tiled 2 x 2")
-    ap.add_argument("--block", type=int, default=None,
-                    help="sub-spheres per block of the pass schedule (msm.dem.scene_run.BLOCK_SPHERES; 0: unblocked)")
-    ap.add_argument("--order", default=None, help="the schedule's body order (morton, slab, index)")
     a = ap.parse_args()
-    from msm.dem import scene_run
-
-    if a.block is not None:
-        scene_run.BLOCK_SPHERES = a.block
-    if a.order is not None:
-        scene_run.BLOCK_ORDER = a.order
     path = HERE / f"msm_cg_box{a.apples}{'t' if a.tiled else ''}.pkl"
     if a.prepare:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -69,7 +60,9 @@ def main():
         return
     lib = shim()
     sc = pickle.loads(path.read_bytes())
-    if sc._state is not None:  # (a box pickled before the schedule existed)
+    if sc._state is not None:  # (a box pickled before the kernel took its pass order)
+        from msm.dem import scene_run
+
         sc._state["blk"] = scene_run.schedule(sc._state)
     sc.run(200 * DT, record_every=100 * DT, impact_speed=1.0)  # load the kernels, first rebuilds
     lib.cg_on()

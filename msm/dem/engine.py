@@ -38,11 +38,10 @@ count).  The step kernel exists twice from one source (:func:`_make_steps`):
    and recording.
 
 A body without sphere pairs does pass 3 right after its pass 1 (it reads no
-other body's rows); only bodies with pairs wait for pass 2.  The serial kernel runs a
-scene with pairs block by block (:func:`msm.dem.scene_run.schedule`: bodies in Morton
-order, a block's pass 1, the pairs it completes, the pass 3 of the bodies whose partners
-are all done), so that a block's rows are still in the cache at its pass 3; every pass
-reads what it would read in the order above, so the results are the same bit for bit.  The hot path
+other body's rows); only bodies with pairs wait for pass 2.  The serial kernel runs every
+step of a chunk in one call (:func:`_body_range` with the order of
+:func:`msm.dem.scene_run.schedule`): a call per pass and step cost ~1.5 us, 2-3x the
+whole step of a five-ball pile.  The hot path
 indexes the (B, ...) arrays directly (no array views, no calls with array
 arguments: each would cost atomic reference counts per body and step).
 
@@ -1180,15 +1179,15 @@ def _turn_step(b, quat, Lb, inertia, h):
 # nothing (numba refuses to compile an allocation without NRT) and its callers own every
 # array it sees, so the counts guard nothing here.
 @njit(_nrt=False)
-def _body_range(b0, b1, border, phase0, blocked, own_end, t0, s0, n_inner, countdown, stride, rec_time, dt, law,
+def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, countdown, stride, rec_time, dt, law,
                 gravity, skin, max_overlap_frac, gap_steps, nrec, bodies, spheres, params, planes, has_mesh, meshd,
                 pairsd, books, recs, curvd, record_contacts, skip_far, ref_normal, motd, evd, sld, blk):
     """Pass 1 (``phase0`` 0) or pass 3 (1) of bodies ``border[b0:b1]`` (an index array): the
     bodies without pairs in phase 0 (pass 3 right after their pass 1), those with pairs in
-    phase 1; or, ``blocked``, the whole step of every body and pair in the order of the
+    phase 1; or, ``whole_step``, the whole step of every body and pair in the order of the
     schedule ``blk`` (:func:`msm.dem.scene_run.schedule`: ``seq_body[i]`` takes its phase
     ``seq_phase[i]`` once the pairs ``pair_id[:seq_pairs[i]]`` are done; ``b0``, ``b1``,
-    ``border`` and ``phase0`` unused), each block's rows in the cache from pass 1 to pass 3.
+    ``border`` and ``phase0`` unused).
     For step ``s0`` (time ``t0 + (s0 + 1) dt``), recording when ``countdown`` is 1, and
     ``n_inner`` steps in one call (the tuples are unpacked once per call, never per body
     or step: an unpacking costs about a whole step of one body).  ``own_end``: the moving
@@ -1242,7 +1241,7 @@ def _body_range(b0, b1, border, phase0, blocked, own_end, t0, s0, n_inner, count
     ev_on = ev_par[1] != 0.0  # contact events kept (msm.dem.events)
     P = pl_point.shape[0]
     pair_id, seq_body, seq_phase, seq_pairs = blk[1], blk[2], blk[3], blk[4]
-    lo, hi = (0, seq_body.shape[0]) if blocked else (b0, b1)
+    lo, hi = (0, seq_body.shape[0]) if whole_step else (b0, b1)
     phase = phase0
     for it in range(n_inner):
         t = t0 + (s0 + it + 1) * dt
@@ -1253,7 +1252,7 @@ def _body_range(b0, b1, border, phase0, blocked, own_end, t0, s0, n_inner, count
                 _move_mesh(s0 + it, msh_tab, msh_pose)
         pk = 0
         for bi in range(lo, hi):
-            if blocked:
+            if whole_step:
                 b = seq_body[bi]
                 phase = seq_phase[bi]
                 while pk < seq_pairs[bi]:  # ---- pass 2 of the pairs this body's pass waits for
@@ -1719,9 +1718,8 @@ def _body_range(b0, b1, border, phase0, blocked, own_end, t0, s0, n_inner, count
 @njit(_nrt=False)
 def _pair_range(k0, k1, porder, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vpred, wpred, Rm,
                 inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q, asleep):
-    """Pass 2 for pairs ``porder[k0:k1]`` (an index array: the identity, or a block's pairs
-    of the pass schedule; a pair of two sleeping bodies is not evaluated: its slots and
-    spring keep their values)."""
+    """Pass 2 for pairs ``porder[k0:k1]`` (an index array, the schedule's ``pair_id``; a pair
+    of two sleeping bodies is not evaluated: its slots and spring keep their values)."""
     for kk in range(k0, k1):
         k = porder[kk]
         if asleep[sph_body[pairs[k, 0]]] != 0 and asleep[sph_body[pairs[k, 1]]] != 0:
@@ -1905,10 +1903,10 @@ def steps_serial(n_steps, step0, stride, t0, dt, law, gravity, skin, max_overlap
     # constant (three copies of the engine's largest kernel, ~15 CPU-s of compiling each)
     zero = np.int64(0)
     countdown = stride - step0 % stride  # steps until the next recorded frame
-    # every step in one call (one unpacking of the tuples); with pairs, the blocked schedule
-    blocked, own_end = NPR > 0, B >= 0  # (run-time booleans: one compiled signature with the parallel call's)
+    # every step in one call (one unpacking of the tuples); with pairs, in the schedule's order
+    whole_step, own_end = NPR > 0, B >= 0  # (run-time booleans: one compiled signature with the parallel call's)
     status, done, nrec, countdown = _body_range(
-        zero, B, blk[0], zero, blocked, own_end, t0, zero, n_steps, countdown, stride, rec_time, dt, law, gravity,
+        zero, B, blk[0], zero, whole_step, own_end, t0, zero, n_steps, countdown, stride, rec_time, dt, law, gravity,
         skin, max_overlap_frac, gap_steps, zero, bodies, spheres, params, planes, has_mesh, meshd, pairsd, books,
         recs, curvd, record_contacts, skip_far, ref_normal, motd, ev, sld, blk)
     return status, done, nrec

@@ -307,101 +307,27 @@ def place_planes(st, t):
     st["pl_vel"][:] = tab[:, 0, 6:12]
 
 
-# sub-spheres per block of the pass schedule (:func:`schedule`): a block's rows (bodies, spheres,
-# their pair slots and contact histories, ~0.4 kB per sphere) stay in a core's L2 (1 MiB here)
-# from its pass 1 to its pass 3
-BLOCK_SPHERES = 256
-# the order the blocks take the bodies in: "morton" (Z-order of cells of a body's diameter),
-# "slab" (cells by the longest axis of the scene, then the next), "index" (as numbered)
-BLOCK_ORDER = "morton"
+def schedule(st):
+    """The order of a step's passes with sphere pairs (``st["blk"]``, the step kernel's last
+    argument), which the serial kernel runs for every step of a chunk in one call: (body_id
+    (B,), pair_id (NPR,), seq_body (L,), seq_phase (L,), seq_pairs (L,)), int64, L = B + the
+    bodies with pairs.  ``seq_body[i]`` does pass ``seq_phase[i]`` (0: pass 1, and pass 3 of a
+    body without pairs; 1: pass 3) once the pairs ``pair_id[:seq_pairs[i]]`` have had their
+    pass 2: every body's pass 1, then every pair, then the pass 3 of the bodies with pairs (a
+    pair needs the pass 1 of both bodies, a body's pass 3 every pair it is in).  The parallel
+    kernel takes ``body_id`` and ``pair_id`` in chunks, pass by pass.
 
-
-def _spread3(v):
-    """The bits of ``v`` (< 2**21) spread to every third bit (Morton codes)."""
-    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
-        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
-    return v
-
-
-def body_order(pos, reach, how=None):
-    """Bodies in a spatial order (an int64 permutation): neighbours close together (see
-    ``BLOCK_ORDER``)."""
-    how = BLOCK_ORDER if how is None else how
-    B = len(pos)
-    if how == "index" or B < 3:
-        return np.arange(B, dtype=np.int64)
-    h = 2.0 * float(np.median(reach)) if len(reach) else 1.0
-    lo = pos.min(axis=0)
-    cell = np.minimum(((pos - lo) / h).astype(np.int64), (1 << 21) - 1)
-    if how == "morton":
-        key = _spread3(cell[:, 0]) | (_spread3(cell[:, 1]) << np.uint64(1)) | (_spread3(cell[:, 2]) << np.uint64(2))
-    elif how == "slab":
-        ax = np.argsort(-(cell.max(axis=0)), kind="stable")
-        n = cell.max(axis=0) + 1
-        key = (cell[:, ax[0]] * n[ax[1]] + cell[:, ax[1]]) * n[ax[2]] + cell[:, ax[2]]
-    else:
-        raise ValueError(f"BLOCK_ORDER {how!r}: expected 'morton', 'slab' or 'index'")
-    return np.argsort(key, kind="stable").astype(np.int64)
-
-
-def schedule(st, block_spheres=None, order=None):
-    """The blocked pass schedule of a step with sphere pairs (``st["blk"]``, the step kernel's
-    last argument): (body_id (B,), pair_id (NPR,), seq_body (L,), seq_phase (L,), seq_pairs (L,)),
-    int64, L = B + the bodies with pairs.
-
-    The bodies, in a spatial order (:func:`body_order`, ``body_id``), are cut into blocks of
-    about ``block_spheres`` sub-spheres.  Per block the step does pass 1 of its bodies (and
-    pass 3 of those without pairs), pass 2 of the pairs whose later body (in that order) is in
-    it (``pair_id``: the pairs block by block, list order within), then pass 3 of the bodies
-    whose last partner is in it: ``seq_body[i]`` does pass ``seq_phase[i]`` (0: 1, 1: 3) once
-    the pairs ``pair_id[:seq_pairs[i]]`` are done.  Each pass thus reads what it read in the
-    unblocked order (all pass 1, all pass 2, all pass 3): a pair needs the pass 1 of both
-    bodies, a body's pass 3 every pair it is in, and a body's pass 1 (falling asleep) the
-    partners' quiet counts of the last step, which their pass 3 writes only after it.  A block
-    of 0 (or one block): the unblocked order.  ``parallel`` kernels take the bodies and pairs
-    in the order ``body_id``, ``pair_id`` by chunks, pass by pass."""
+    (Tried and not kept: blocks of ~256 sub-spheres in Morton order, each block's pass 1, the
+    pairs it completes and the pass 3 it makes ready, bit-identical.  Simulated by callgrind on
+    the 400-apple vibration box it halved the kernel's L2 read misses, but it ran 1-8% slower on
+    the 100- and 400-apple boxes and the 1000-apple bin, side by side at load 1: README.)"""
     B = st["pos"].shape[0]
-    pairs = st["pairs"]
+    npr = len(st["pairs"])
     ident = np.arange(B, dtype=np.int64)
-    npr = len(pairs)
-    per = BLOCK_SPHERES if block_spheres is None else int(block_spheres)
-    S = int(st["sph_first"][-1])
-    pair_body = st["pair_body"]
-    if npr == 0 or per <= 0 or S <= per:
-        pb = np.flatnonzero(pair_body).astype(np.int64)
-        return (ident, np.arange(npr, dtype=np.int64), np.concatenate([ident, pb]),
-                np.repeat(np.array([0, 1], np.int64), [B, len(pb)]),
-                np.repeat(np.array([0, npr], np.int64), [B, len(pb)]))
-    body_id = body_order(st["pos"], st["reach"], order)
-    rank = np.empty(B, np.int64)
-    rank[body_id] = ident
-    nsph = np.diff(st["sph_first"])[body_id]
-    first = np.concatenate([[0], np.cumsum(nsph)])  # the spheres before each rank
-    cuts = np.unique(np.searchsorted(first[:-1], np.arange(0, S, per), side="left"))
-    blk_start = np.append(cuts[cuts < B], B).astype(np.int64)
-    K = len(blk_start) - 1
-    block_of = np.repeat(np.arange(K), np.diff(blk_start))  # per rank
-    rb = rank[st["sph_body"][pairs.astype(np.int64)]]
-    hi = np.maximum(rb[:, 0], rb[:, 1])
-    pblock = block_of[hi]
-    pair_id = np.argsort(pblock, kind="stable").astype(np.int64)
-    pr_end = np.cumsum(np.bincount(pblock, minlength=K))  # the pairs done by the end of each block
-    need = ident.copy()  # per rank: the latest rank a body's pass 3 waits for, itself or its last partner
-    np.maximum.at(need, rb[:, 0], hi)
-    np.maximum.at(need, rb[:, 1], hi)
-    pr = np.flatnonzero(pair_body[body_id])  # the ranks of the bodies with pairs
-    ready = block_of[need[pr]]
-    # the entries, block by block: pass 1 of the block's bodies (key 2k), then the pass 3 it readies (2k + 1)
-    key = np.concatenate([2 * block_of, 2 * ready + 1])
-    who = np.concatenate([body_id, body_id[pr]])
-    at = np.argsort(key, kind="stable")
-    key = key[at]
-    blk = key // 2
-    seq_phase = (key % 2).astype(np.int64)
-    seq_pairs = np.where(seq_phase == 1, pr_end[blk], np.where(blk > 0, pr_end[blk - 1], 0)).astype(np.int64)
-    return body_id, pair_id, who[at].astype(np.int64), seq_phase, seq_pairs
+    pb = np.flatnonzero(st["pair_body"]).astype(np.int64)
+    return (ident, np.arange(npr, dtype=np.int64), np.concatenate([ident, pb]),
+            np.repeat(np.array([0, 1], np.int64), [B, len(pb)]),
+            np.repeat(np.array([0, npr], np.int64), [B, len(pb)]))
 
 
 def _empty_pairs(st, S):
