@@ -324,14 +324,7 @@ def _checker(text):
                 return None if isinstance(v, tuple) else other(v)  # a named tuple: numba's call
             if len(v) != n:
                 return False
-            out = True
-            for s, x in zip(subs, v):
-                r = s(x)
-                if r is False:
-                    return False
-                if r is None:
-                    out = None
-            return out
+            return _match_all(subs, v)
 
         return check_tuple
     m = re.fullmatch(r"Array\((\w+), (\d+), '([CFA])', readonly=True\)", text)
@@ -406,9 +399,14 @@ def cheap_match(args, checkers):
         return None
     if len(args) != len(checkers):
         return False
+    return _match_all(checkers, args)
+
+
+def _match_all(checkers, values):
+    """False when a value fails its checker, else None when one cannot tell, else True."""
     out = True
-    for c, a in zip(checkers, args):
-        r = c(a)
+    for c, v in zip(checkers, values):
+        r = c(v)
         if r is False:
             return False
         if r is None:
