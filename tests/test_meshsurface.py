@@ -234,3 +234,18 @@ def test_grid_csr_lists_every_triangle_of_every_cell_in_order():
     assert start[0] == 0 and start[-1] == len(tris) == sum(map(len, cells))
     for c, want in enumerate(cells):
         assert tris[start[c]:start[c + 1]].tolist() == want
+
+
+def test_edge_tables_are_the_sorted_unique_edges():
+    """The edges from 1-D keys are np.unique's sorted rows, with its inverse (face_edges)."""
+    m = trimesh.creation.icosphere(subdivisions=3)
+    rng = np.random.default_rng(2)
+    perm = rng.permutation(len(m.vertices))  # vertices numbered at random
+    inv = np.argsort(perm)
+    s = MeshSurface(m.vertices[perm], inv[m.faces])
+    f = s.faces
+    fe = np.sort(np.stack([f, f[:, [1, 2, 0]]], axis=2), axis=2).reshape(-1, 2)
+    edges, inverse = np.unique(fe, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(s.edges, edges)
+    np.testing.assert_array_equal(s.face_edges, inverse.reshape(-1, 3))
+    assert (s.edge_nfaces == 2).all() and len(s.edges) == 3 * len(f) // 2  # closed: two faces an edge

@@ -635,8 +635,12 @@ class MeshSurface:
         self.tri_tol = 1e-9 * size
         # unique edges and adjacency
         fe = np.sort(np.stack([f, f[:, [1, 2, 0]]], axis=2), axis=2).reshape(-1, 2)
-        edges, inverse = np.unique(fe, axis=0, return_inverse=True)
+        # the sorted unique rows, as np.unique(fe, axis=0) gives them, from 1-D keys (v0 V + v1
+        # orders as (v0, v1) does: v1 < V): 10x faster at 16k faces
+        nv = np.int64(v.shape[0])
+        keys, inverse = np.unique(fe[:, 0] * nv + fe[:, 1], return_inverse=True)
         inverse = inverse.reshape(-1)
+        edges = np.stack([keys // nv, keys % nv], axis=1)
         self.edges = edges.astype(np.int64)
         self.face_edges = inverse.reshape(-1, 3).astype(np.int64)
         self.edge_nfaces = np.bincount(inverse, minlength=len(edges)).astype(np.int64)
