@@ -196,6 +196,20 @@ def _footprints(x0, y0, h, nx, ny, centers, radii):
     return boxes, width
 
 
+@njit(inline="always")
+def _chain(j, a, b, cl, ch, ma, mb, mj, n):
+    """Column ``j``'s chord ``[a, b]`` joins its chain ``[cl, ch]`` where the two meet; else it
+    waits in slot ``n`` of (``ma``, ``mb``, ``mj``).  Returns the count of waiting chords."""
+    if a <= ch[j] and b >= cl[j]:
+        cl[j] = min(cl[j], a)
+        ch[j] = max(ch[j], b)
+        return n
+    ma[n] = a
+    mb[n] = b
+    mj[n] = j
+    return n + 1
+
+
 @njit
 def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh):
     """The union's merged intervals on every column of row ``i`` (at ``x = px``).
@@ -286,29 +300,12 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
                     if b > zh[j]:
                         zh[j] = b
                         oh[j] = s
-                    if a <= ch[j] and b >= cl[j]:
-                        cl[j] = min(cl[j], a)
-                        ch[j] = max(ch[j], b)
-                    else:
-                        ma[nm] = a
-                        mb[nm] = b
-                        mj[nm] = j
-                        nm += 1
+                    nm = _chain(j, a, b, cl, ch, ma, mb, mj, nm)
                 k[j] += 1
     while nm > 0:
         left = 0
         for u in range(nm):
-            j = mj[u]
-            a = ma[u]
-            b = mb[u]
-            if a <= ch[j] and b >= cl[j]:
-                cl[j] = min(cl[j], a)
-                ch[j] = max(ch[j], b)
-            else:
-                ma[left] = a
-                mb[left] = b
-                mj[left] = j
-                left += 1
+            left = _chain(mj[u], ma[u], mb[u], cl, ch, ma, mb, mj, left)
         if left == nm:
             break
         nm = left
