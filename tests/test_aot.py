@@ -14,7 +14,7 @@ import inspect
 import numpy as np
 import pytest
 
-from msm.dem import aot
+from msm.dem import aot, aot_signature
 
 
 def test_signature_names_the_kernels_parameters():
@@ -29,7 +29,7 @@ def test_signature_names_the_kernels_parameters():
 def test_signature_is_what_drop_and_scene_pass():
     from msm.dem._steps_signature import ARGS
 
-    assert aot.capture_types() == list(ARGS)
+    assert aot_signature.capture_types() == list(ARGS)
     assert len(aot.signature_types()) == len(ARGS)
 
 
@@ -165,7 +165,7 @@ def test_fitting_signature_is_what_the_fits_pass():
     no longer called fails here, not as a silent JIT compile."""
     from msm.dem._fitting_signature import KERNELS
 
-    got = aot.capture_fitting_types()
+    got = aot_signature.capture_fitting_types()
     assert got == {k: (tuple(v[0]), tuple(v[1])) for k, v in KERNELS.items()}
     assert sum(len(v[1]) for v in got.values()) >= 10  # the demo's ten kernels at least
 
@@ -182,12 +182,12 @@ def test_fit_through_aot_and_jit_kernels_gives_the_same_spheres(monkeypatch):
     built = [(mod, k, f) for mod, k, f in kernels if isinstance(f, aot._CheckedKernel)]
     assert len(built) >= 10, [k for _, k, f in kernels if not isinstance(f, aot._CheckedKernel)]
     before = {k: (f.calls, f.misses) for _, k, f in built}
-    fits_aot = _spheres(aot.fitting_workload())
+    fits_aot = _spheres(aot_signature.fitting_workload())
     for mod, k, f in built:
         assert f.calls > before[k][0] and f.misses == before[k][1], (k, f.calls, f.misses)
         monkeypatch.setattr(mod, k, f.jit)  # the JIT path from here on
     after = [f.calls for _, _, f in built]
-    fits_jit = _spheres(aot.fitting_workload())
+    fits_jit = _spheres(aot_signature.fitting_workload())
     assert [f.calls for _, _, f in built] == after
     assert len(fits_aot) == len(fits_jit) == 5
     for a, b in zip(fits_aot, fits_jit):
