@@ -384,11 +384,22 @@ def single_thread_blas():
     L-BFGS-B makes many tiny BLAS calls; on a busy machine OpenBLAS's
     spinning worker threads make each of them ten times slower.
     """
-    from threadpoolctl import ThreadpoolController
+    import sys
 
-    # a fresh look each time: a BLAS loaded after the first call (scipy's own) must be limited too
-    with ThreadpoolController().limit(limits=1, user_api="blas"):
+    # the libraries are looked up again when a module was imported since (a BLAS loaded after the
+    # first call, scipy's own, must be limited too); the look-up (2.5 to 5 ms) was 0.03 to 0.05 CPU s
+    # of the ten optimise calls of an N = 20 fit
+    ctl = _BLAS.get("controller")
+    if ctl is None or _BLAS.get("modules") != len(sys.modules):
+        from threadpoolctl import ThreadpoolController
+
+        ctl = _BLAS["controller"] = ThreadpoolController()
+        _BLAS["modules"] = len(sys.modules)
+    with ctl.limit(limits=1, user_api="blas"):
         yield
+
+
+_BLAS = {}  # the threadpoolctl controller single_thread_blas reuses, and len(sys.modules) when made
 
 
 def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 50), (0.3, 70)), loss="min"):

@@ -54,16 +54,36 @@ def _fibonacci(k):
     return np.c_[np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)]
 
 
+def _ball_distances(points, centers, radii):
+    """``|p - c_j| - r_j`` for each point and ball ((m, n) float): ``np.linalg.norm(p - c, axis=-1) - r``
+    bit for bit (the squares summed x, y, z in turn, as numpy's reduction over the last axis does),
+    without the (m, n, 3) temporaries (3 to 5 times faster)."""
+    dx = points[:, 0:1] - centers[:, 0]
+    dy = points[:, 1:2] - centers[:, 1]
+    dz = points[:, 2:3] - centers[:, 2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz) - radii
+
+
 def union_surface_samples(centers, radii, count=20_000):
-    """Points on the outer surface of the union of balls ((m, 3) float)."""
+    """Points on the outer surface of the union of balls ((m, 3) float).
+
+    ``count`` points spread over the spheres by area, those inside no other
+    ball (to ``1e-9`` of the sphere's radius) kept.  Only the balls
+    overlapping a sphere (centres nearer than ``(1 + 1e-6)`` times the
+    radii's sum) are tested against its points: a ball farther off cannot
+    hold any of them, so the points are those of testing every ball
+    (the lemon at N = 20: 44 -> 9 ms; N = 100: 160 -> 11 ms).
+    """
     c = np.asarray(centers, float).reshape(-1, 3)
     r = np.asarray(radii, float).reshape(-1)
     area = r ** 2
     ks = np.maximum((count * area / area.sum()).astype(int), 12)
+    apart = _ball_distances(c, c, 0.0)  # |c_i - c_j|
     pts = []
-    for ci, ri, k in zip(c, r, ks):
+    for i, (ci, ri, k) in enumerate(zip(c, r, ks)):
         p = ci + ri * _fibonacci(int(k))
-        d = np.linalg.norm(p[:, None, :] - c[None], axis=2) - r[None]
+        near = np.flatnonzero(apart[i] < (1.0 + 1e-6) * (ri + r))
+        d = _ball_distances(p, c[near], r[near])
         pts.append(p[(d >= -1e-9 * ri).all(axis=1)])
     return np.concatenate(pts) if pts else np.zeros((0, 3))
 
@@ -96,7 +116,7 @@ def surface_distances(solid, centers, radii, count=8000, seed=0):
     r = np.asarray(radii, float).reshape(-1)
     ps, face = trimesh.sample.sample_surface(solid.mesh, count, seed=seed)
     us = union_surface_samples(c, r, count=max(4 * count, 20_000))
-    d = (np.linalg.norm(ps[:, None, :] - c[None], axis=2) - r[None]).min(axis=1)
+    d = _ball_distances(ps, c, r).min(axis=1)
     inside = d < 0
     d_su = np.abs(d)
     if inside.any() and len(us):

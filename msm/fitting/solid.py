@@ -90,8 +90,15 @@ class Solid:
             from scipy.spatial import cKDTree
 
             m = self.mesh
-            pts = np.vstack([m.vertices, m.triangles_center, m.vertices[m.edges_unique].mean(axis=1)])
-            tree = self._surface_tree = cKDTree(pts)
+            v = np.asarray(m.vertices, float)
+            f = np.asarray(m.faces).astype(np.int64)
+            # the unique edges as sorted vertex pairs (trimesh's edges_unique, from 1-D keys: v0 V + v1)
+            fe = np.sort(np.stack([f, f[:, [1, 2, 0]]], axis=2), axis=2).reshape(-1, 2)
+            keys = np.unique(fe[:, 0] * len(v) + fe[:, 1])
+            edges = np.stack([keys // len(v), keys % len(v)], axis=1)
+            pts = np.vstack([v, m.triangles_center, v[edges].mean(axis=1)])
+            # the nearest point does not depend on the tree's layout: an unbalanced one builds faster
+            tree = self._surface_tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
         return tree.query(np.asarray(points, float).reshape(-1, 3))[0]
 
     def distance(self, points):
@@ -105,22 +112,45 @@ class Solid:
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         grid = getattr(self, "_distance_grid", None)
         if grid is None:
-            from scipy.spatial import cKDTree
-
-            from ..dem.meshsurface import MeshSurface
-
-            m = self.mesh
-            # cells of about a triangle, but not finer than 1/40 of the size: points far off the
-            # surface (a poor fit's) then visit few empty cells
-            edge = float(np.median(m.edges_unique_length))
-            surf = MeshSurface(m.vertices, m.faces, cell_size=max(edge, self.extent / 40.0))
-            grid = self._distance_grid = (cKDTree(surf.vertices[np.unique(surf.faces)]), surf)
-        tree, surf = grid
+            grid = self._distance_grid = self._binned_triangles()
+        tree, arrays = grid
         if len(pts) == 0:
             return np.zeros(0)
         bound = tree.query(pts)[0]
-        return K.mesh_distances(pts, bound, surf.vertices, surf.faces, surf.face_normals, surf.grid_lo,
-                                float(surf.grid_pitch), surf.grid_n, surf.cell_start, surf.cell_tris)
+        return K.mesh_distances(pts, bound, *arrays)
+
+    def _binned_triangles(self):
+        """The k-d tree of the triangles' vertices and :func:`~msm.fitting._kernels.mesh_distances`'s mesh
+        arrays: vertices, the non-degenerate faces with their unit normals as
+        :class:`msm.dem.meshsurface.MeshSurface` makes them (the same test and arithmetic), and the
+        triangles binned in cells of 1/20 of the size or a triangle's (each in every cell its box meets).
+
+        Without the rest of a MeshSurface (edges, adjacency; 34 -> 15 ms on a 16k-face scan).  The
+        distances do not depend on the cells: every triangle within a point's bound is visited.
+        """
+        from scipy.spatial import cKDTree
+
+        from ..dem.meshsurface import _grid_csr
+
+        v = np.ascontiguousarray(self.mesh.vertices, dtype=np.float64)
+        f = np.asarray(self.mesh.faces).astype(np.int64)
+        cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        area2 = np.linalg.norm(cross, axis=1)
+        size = np.max(np.linalg.norm(v[f] - v[f[:, [1, 2, 0]]], axis=2), axis=1)
+        good = area2 > 1e-12 * size ** 2
+        f = f[good]
+        normals = cross[good] / area2[good][:, None]
+        tri = v[f]
+        tmin, tmax = tri.min(axis=1), tri.max(axis=1)
+        lo = tmin.min(axis=0)
+        h = max(float(np.median(size[good])), self.extent / 20.0)
+        n = (np.floor((tmax.max(axis=0) - lo) / h) + 1).astype(np.int64)
+        clo = np.clip(np.floor((tmin - lo) / h).astype(np.int64), 0, n - 1)
+        chi = np.clip(np.floor((tmax - lo) / h).astype(np.int64), 0, n - 1)
+        start, tris = _grid_csr(clo, chi, n)
+        # the nearest vertex bounds the distance (an unbalanced tree: quicker to build, the same answers)
+        tree = cKDTree(v[np.unique(f)], balanced_tree=False, compact_nodes=False)
+        return tree, (v, f, normals, lo, float(h), n, start, tris)
 
     # ------------------------------------------------------------ metrics
     def overlap(self, centers, radii, columns=400):
