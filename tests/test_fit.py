@@ -590,3 +590,17 @@ def test_greedy_ball_counts_match_a_voxel_by_voxel_reference():
         marked = covered.copy()
         K.ball_mark(marked, ci, cj, ck, rv)
         np.testing.assert_array_equal(marked, covered | ball)
+
+
+def test_stored_hull_is_shape_reference_bit_for_bit():
+    """fit() stores the shape's hull from scipy's qhull directly; the list is shape_reference's."""
+    from types import SimpleNamespace
+
+    from msm.dem.curvature import shape_reference
+    from msm.fitting import _as_shape, _shape_hull_body
+
+    rng = np.random.default_rng(0)
+    for src in (shapes.by_name("apple"), _as_shape(data_path("meshes", "ycb_014_lemon.ply"), units="m")):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        body = SimpleNamespace(frame_offset=rng.normal(size=3) * 0.01, frame_rotation=q)
+        assert _shape_hull_body(src, body) == shape_reference(src, body)

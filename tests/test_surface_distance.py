@@ -75,3 +75,52 @@ def test_report_distances_match_trimesh_proximity():
         assert mean <= mean_old + 1e-12 and haus <= haus_old + 1e-12
         assert mean == pytest.approx(mean_old, abs=0.02 * edge)
         assert haus == pytest.approx(haus_old, abs=0.05 * edge)
+
+
+def _samples_every_ball(c, r, count):
+    """union_surface_samples as first written: every sphere's points against every ball."""
+    area = r ** 2
+    ks = np.maximum((count * area / area.sum()).astype(int), 12)
+    pts = []
+    for ci, ri, k in zip(c, r, ks):
+        p = ci + ri * M._fibonacci(int(k))
+        d = np.linalg.norm(p[:, None, :] - c[None], axis=2) - r[None]
+        pts.append(p[(d >= -1e-9 * ri).all(axis=1)])
+    return np.concatenate(pts)
+
+
+def test_union_surface_samples_are_those_of_testing_every_ball():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 40):
+        c = rng.normal(size=(n, 3)) * 0.02
+        r = rng.uniform(0.004, 0.02, n)
+        assert np.array_equal(M.union_surface_samples(c, r, count=6000), _samples_every_ball(c, r, 6000))
+    # touching balls, a ball inside another, a repeated ball, a ball of radius zero
+    c = np.array([[0.0, 0, 0], [0.02, 0, 0], [0.001, 0, 0], [0.02, 0, 0], [0.05, 0, 0]])
+    r = np.array([0.01, 0.01, 0.003, 0.01, 0.0])
+    assert np.array_equal(M.union_surface_samples(c, r, count=3000), _samples_every_ball(c, r, 3000))
+    p = rng.normal(size=(500, 3)) * 0.02
+    assert np.array_equal(M._ball_distances(p, c, r), np.linalg.norm(p[:, None] - c[None], axis=2) - r[None])
+
+
+@pytest.mark.parametrize("name", ["capsule", "torus"])
+def test_distance_and_depth_are_those_of_the_mesh_surface_grid_and_trimesh_points(name):
+    """Solid.distance with its own cell grid gives the distances of MeshSurface's grid (the cells
+    decide only which triangles are visited), bit for bit; Solid.depth those of trimesh's points."""
+    from scipy.spatial import cKDTree
+
+    from msm.dem.meshsurface import MeshSurface
+    from msm.fitting import _kernels as K
+
+    mesh = SHAPES[name]()
+    pts = probe_points(mesh, np.random.default_rng(0))
+    solid = Solid(mesh)
+    edge = float(np.median(mesh.edges_unique_length))
+    surf = MeshSurface(mesh.vertices, mesh.faces, cell_size=max(edge, solid.extent / 40.0))
+    bound = cKDTree(surf.vertices[np.unique(surf.faces)]).query(pts)[0]
+    want = K.mesh_distances(pts, bound, surf.vertices, surf.faces, surf.face_normals, surf.grid_lo,
+                            float(surf.grid_pitch), surf.grid_n, surf.cell_start, surf.cell_tris)
+    assert np.array_equal(solid.distance(pts), want)
+    ref = np.vstack([mesh.vertices, mesh.triangles_center, mesh.vertices[mesh.edges_unique].mean(axis=1)])
+    deep = mesh.centroid + 0.3 * (pts - mesh.centroid)
+    assert np.array_equal(solid.depth(deep), cKDTree(ref).query(deep)[0])

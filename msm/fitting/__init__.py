@@ -657,12 +657,42 @@ def fit(shape_or_mesh, *, n=None, tol=None, method="auto", metric="iou", density
                       "shape_volume": solid.volume, "fit_pitch": fitter.grid.pitch,
                       "shape_bounds_body": [vb.min(axis=0).tolist(), vb.max(axis=0).tolist()]}
     try:  # the shape's hull: the multi-sphere correction of every later drop (msm.dem.curvature)
-        from ..dem.curvature import shape_reference
-
-        model.metadata["shape_hull_body"] = shape_reference(shape, model)
+        model.metadata["shape_hull_body"] = _shape_hull_body(shape, model)
     except Exception as exc:  # pragma: no cover - a shape without a mesh: the model drops uncorrected
         notes.append(f"no shape hull stored ({exc}); drops use the spheres alone")
     return model, report
+
+
+def _shape_hull_body(shape, model):
+    """:func:`msm.dem.curvature.shape_reference` of ``shape`` for ``model``, the same list, from scipy's hull.
+
+    ``shape_reference`` keeps the vertices of trimesh's convex hull, which
+    are qhull's (trimesh's options) in index order less those referenced
+    only by zero-area triangles and those merged as duplicates (to
+    ``trimesh.tol.merge``); when qhull's hull has neither, they are qhull's
+    vertices in index order, taken here without building the hull's
+    Trimesh (fix_normals, caches: 1/3 of the 20 to 45 ms on a 16k-face
+    scan).  Any other hull goes to ``shape_reference`` itself.
+    """
+    import trimesh
+    from scipy.spatial import ConvexHull
+
+    from ..dem.curvature import shape_reference
+
+    try:
+        v = np.asarray(shape.to_mesh().vertices, float)
+        hull = ConvexHull(v, qhull_options=str(trimesh.convex.QHULL_DEFAULT))
+        vid = np.sort(hull.vertices)
+        hv = hull.points[vid]
+        tri = hull.points[hull.simplices]
+        _, valid = trimesh.util.unitize(trimesh.triangles.cross(tri), check_valid=True)
+        key = (hv * (10 ** trimesh.util.decimal_to_digits(trimesh.tol.merge))).round().astype(np.int64)
+        plain = bool(valid.all()) and len(np.unique(key, axis=0)) == len(key)
+    except Exception:  # pragma: no cover - qhull refused (trimesh retries with QJ): trimesh's own way
+        plain = False
+    if not plain:  # pragma: no cover - a degenerate or near-duplicate hull vertex: trimesh's own way
+        return shape_reference(shape, model)
+    return np.round((hv - model.frame_offset) @ model.frame_rotation, 7).tolist()
 
 
 def _name_of(shape):
