@@ -49,7 +49,7 @@ class FitGrid:
         self.inside = self.frac >= 0.5
         if not self.inside.any():
             raise ValueError("the shape is thinner than the fitting grid; it has almost no volume")
-        din = ndimage.distance_transform_edt(self.inside)
+        din = _edt_cropped(self.inside)
         dout = ndimage.distance_transform_edt(~self.inside)
         # signed distance to the surface in voxels, negative inside
         self.sd = np.where(self.inside, -(din - 0.5), dout - 0.5)
@@ -88,6 +88,25 @@ class FitGrid:
         brad = 0.5 * np.linalg.norm(hi - lo, axis=1) + 1e-9
         return Samples(np.ascontiguousarray(pts), np.ascontiguousarray(tgt, np.float32),
                        np.ascontiguousarray(w), bstart, np.ascontiguousarray(bcen), brad)
+
+
+def _edt_cropped(mask):
+    """``scipy.ndimage.distance_transform_edt(mask)``, bit for bit, computed in the box of ``mask``'s
+    voxels grown by one (the rest is 0).
+
+    For a voxel in the box, a background voxel outside it has a nearer one on the box's face
+    (clamped into the box: the grown layer is background), so the nearest is found in the box,
+    and the distance is the square root of the same integer.
+    """
+    from scipy import ndimage
+
+    if not mask.any():
+        return np.zeros(mask.shape)
+    nz = [np.flatnonzero(mask.any(axis=tuple(b for b in range(mask.ndim) if b != a))) for a in range(mask.ndim)]
+    box = tuple(slice(max(int(k[0]) - 1, 0), min(int(k[-1]) + 2, mask.shape[a])) for a, k in enumerate(nz))
+    out = np.zeros(mask.shape)
+    out[box] = ndimage.distance_transform_edt(mask[box])
+    return out
 
 
 class Samples(NamedTuple):
@@ -292,8 +311,6 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
 
     Returns centres (n, 3) and radii (n,) in voxel units (copies).
     """
-    from scipy import ndimage
-
     c = np.array(centers_v, float)
     r = np.array(radii_v, float)
     order = np.argsort(contributions)[:k]
@@ -305,7 +322,7 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
         return c, r
     # the distance to the uncovered region's outside after adding a ball B is min(dt, dist(., B)):
     # one transform, then a local update per placed ball
-    dt = ndimage.distance_transform_edt(unc)
+    dt = _edt_cropped(unc)
     for s in order:
         p = np.unravel_index(int(np.argmax(dt)), grid.dims)
         if dt[p] <= 0:
