@@ -230,6 +230,68 @@ def test_one_pass_contributions_match_removing_each_ball():
     assert cg.contributions(c, r)[8] == pytest.approx(0.0, abs=1e-15)
 
 
+def _unique_every_ball(start, z, x0, y0, h, nx, ny, c, r):
+    """column_unique as first written: every ball's chord on every column, all ends in one insertion sort."""
+    n = len(r)
+    uu, ui = np.zeros(n), np.zeros(n)
+    vu = vi = 0.0
+    for i in range(nx):
+        for j in range(ny):
+            px, py = x0 + i * h, y0 + j * h
+            a0 = start[i * ny + j]
+            hits = z[a0:start[i * ny + j + 1]]
+            ez, eo = [], []
+            for s in range(n):
+                d2 = r[s] * r[s] - (px - c[s, 0]) * (px - c[s, 0]) - (py - c[s, 1]) * (py - c[s, 1])
+                half = np.sqrt(d2) if d2 > 0.0 else 0.0
+                if half > 0.0:
+                    for zz, o in ((c[s, 2] - half, s + 1), (c[s, 2] + half, -(s + 1))):
+                        k = len(ez)
+                        while k > 0 and ez[k - 1] > zz:
+                            k -= 1
+                        ez.insert(k, zz)
+                        eo.insert(k, o)
+            count = ids = 0
+            for q in range(len(ez) - 1):
+                count += 1 if eo[q] > 0 else -1
+                ids += eo[q] - 1 if eo[q] > 0 else -(-eo[q] - 1)
+                za, zb = ez[q], ez[q + 1]
+                if count == 0 or zb <= za:
+                    continue
+                inside = 0.0
+                for p in range(len(hits) // 2):
+                    inside += max(0.0, min(hits[2 * p + 1], zb) - max(hits[2 * p], za))
+                vu += zb - za
+                vi += inside
+                if count == 1:
+                    uu[ids] += zb - za
+                    ui[ids] += inside
+    area = h * h
+    return vu * area, vi * area, uu * area, ui * area
+
+
+def test_one_pass_contributions_are_those_of_every_ball_in_one_sort_bit_for_bit():
+    """column_unique visits only the balls whose footprint holds a column and sorts lower and upper
+    chord ends apart: the volumes are those of testing every ball and sorting all ends, bit for bit."""
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.dimpled_apple(subdivisions=3))
+    cg = ColumnGrid(solid, columns=24)
+    rng = np.random.default_rng(4)
+    for trial in range(4):
+        n = (3, 9, 20, 30)[trial]
+        c = rng.normal(size=(n, 3)) * 0.015
+        r = rng.uniform(0.004, 0.02, n)
+        c[1], r[1] = c[0], r[0]  # two coincident balls, then one inside another, one off the grid
+        c[2], r[2] = c[0] + 0.001, 0.5 * r[0]
+        c[-1, 0] += 0.5 if trial % 2 else 0.0
+        args = (cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny)
+        vs, vu, vi, uu, ui = K.column_unique(*args, c, r)
+        want = _unique_every_ball(*args, c, r)
+        assert (vu, vi) == want[:2]
+        assert np.array_equal(uu, want[2]) and np.array_equal(ui, want[3])
+
+
 def _sorted_merge(lo, hi):
     """Reference union of closed intervals: sort by lower end, merge touching ones."""
     out = []
@@ -604,3 +666,20 @@ def test_stored_hull_is_shape_reference_bit_for_bit():
         q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         body = SimpleNamespace(frame_offset=rng.normal(size=3) * 0.01, frame_rotation=q)
         assert _shape_hull_body(src, body) == shape_reference(src, body)
+
+
+def test_cropped_distance_transform_is_scipys_bit_for_bit():
+    from scipy import ndimage
+
+    from msm.fitting.methods import _edt_cropped
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        shp = tuple(int(v) for v in rng.integers(1, 24, 3))
+        ii = np.indices(shp)
+        m = np.zeros(shp, bool)
+        for _ in range(int(rng.integers(0, 4))):
+            ctr, rad = rng.integers(0, shp), rng.integers(1, 7)
+            m |= ((ii - ctr[:, None, None, None]) ** 2).sum(axis=0) <= rad * rad
+        m |= rng.random(shp) < 0.01
+        assert np.array_equal(_edt_cropped(m), ndimage.distance_transform_edt(m))

@@ -831,27 +831,72 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
+    # the balls whose footprint box, one column wider on each side (so that no rounding of the box
+    # drops a ball the chord test would keep), holds the row, by centre height; per column those
+    # whose box holds it: the same chords as testing every ball.  Their lower and upper ends are
+    # sorted apart (by insertion: nearly in order already, the balls going up) and merged.  Ends at
+    # the same height may come in another order than one insertion sort of all ends gave, which
+    # changes nothing: only the gaps of positive length between ends count, each with the cover
+    # count and id sum of all the ends below it (N = 100: 5x faster)
+    boxes, _ = _footprints(x0, y0, h, nx, ny, centers, radii)
+    row = np.empty(max(n, 1), np.int64)
+    rowz = np.empty(max(n, 1))
+    lz = np.empty(max(n, 1))
+    lo_ = np.empty(max(n, 1), np.int64)
+    uz = np.empty(max(n, 1))
+    uo = np.empty(max(n, 1), np.int64)
     for i in range(nx):
         px = x0 + i * h
+        nr = 0
+        for s in range(n):
+            if boxes[0, s] - 1 <= i <= boxes[1, s] + 1:
+                row[nr] = s
+                rowz[nr] = centers[s, 2]
+                nr += 1
+        order = np.argsort(rowz[:nr])
         for j in range(ny):
             py = y0 + j * h
             c = i * ny + j
             a0 = start[c]
             npair = (start[c + 1] - a0) // 2
-            m = 0
-            for s in range(n):
+            ml = 0
+            mu = 0
+            for t in range(nr):
+                s = row[order[t]]
+                if j < boxes[2, s] - 1 or j > boxes[3, s] + 1:
+                    continue
                 half = half_chord(px, py, centers, radii, s)
                 if half > 0.0:
-                    for e in range(2):
-                        zz = centers[s, 2] - half if e == 0 else centers[s, 2] + half
-                        k = m
-                        while k > 0 and ez[k - 1] > zz:
-                            ez[k] = ez[k - 1]
-                            eo[k] = eo[k - 1]
-                            k -= 1
-                        ez[k] = zz
-                        eo[k] = s + 1 if e == 0 else -(s + 1)
-                        m += 1
+                    zz = centers[s, 2] - half
+                    k = ml
+                    while k > 0 and lz[k - 1] > zz:
+                        lz[k] = lz[k - 1]
+                        lo_[k] = lo_[k - 1]
+                        k -= 1
+                    lz[k] = zz
+                    lo_[k] = s + 1
+                    ml += 1
+                    zz = centers[s, 2] + half
+                    k = mu
+                    while k > 0 and uz[k - 1] > zz:
+                        uz[k] = uz[k - 1]
+                        uo[k] = uo[k - 1]
+                        k -= 1
+                    uz[k] = zz
+                    uo[k] = -(s + 1)
+                    mu += 1
+            m = ml + mu
+            a = 0
+            b = 0
+            for q in range(m):
+                if b >= mu or (a < ml and lz[a] <= uz[b]):
+                    ez[q] = lz[a]
+                    eo[q] = lo_[a]
+                    a += 1
+                else:
+                    ez[q] = uz[b]
+                    eo[q] = uo[b]
+                    b += 1
             count = 0
             ids = 0
             for q in range(m - 1):
