@@ -10,6 +10,7 @@ import pytest
 import msm
 from msm.fitting import shapes
 from msm.fitting import _kernels as K
+from msm._jit import njit as _njit
 from msm.fitting.solid import Solid
 from msm.fitting import metrics as M
 from msm.shape import Shape
@@ -62,6 +63,127 @@ def _naive_min_loss(x, pts, tgt, w, eps, rmin):
         np.add.at(g, 3 * k + a, gsd * unit[:, a])
     np.add.at(g, 3 * n + k, -gsd * (x[3 * n:][k] >= rmin))
     return float(np.sum(w * (u - tgt) ** 2)), g
+
+
+@_njit
+def _min_loss_point_by_point(params, pts, target, weight, bstart, bcen, brad, eps, rmin):
+    """min_union_loss as first written: each point's loop over its block's candidates."""
+    n = params.shape[0] // 4
+    grad = np.zeros(params.shape[0])
+    loss = 0.0
+    cut = 6.0 * eps
+    lo = np.empty(n)
+    sdv = np.empty(n)
+    cand = np.empty(n, np.int64)
+    kx = np.empty(n)  # the block's candidates' centres and radii (at least rmin), contiguous
+    ky = np.empty(n)
+    kz = np.empty(n)
+    kr = np.empty(n)
+    for b in range(bstart.shape[0] - 1):
+        rho = brad[b]
+        up = np.inf
+        low = np.inf
+        for i in range(n):  # branch-free, so vectorised; then the bounds
+            d2, r = K._ball_d2(params, n, i, bcen[b, 0], bcen[b, 1], bcen[b, 2], rmin)
+            sdv[i] = np.sqrt(d2) - r
+        for i in range(n):
+            sd = sdv[i]
+            lo[i] = sd - rho
+            if sd + rho < up:  # noqa: PLR1730 (the kernel as written)
+                up = sd + rho  # no point of the block is farther than this from the union
+            if sd - rho < low:  # noqa: PLR1730
+                low = sd - rho
+        p0 = bstart[b]
+        p1 = bstart[b + 1]
+        if up < -cut or low > cut:  # the whole block deep inside or far outside: constant
+            t_in = 1.0 if up < -cut else 0.0
+            for p in range(p0, p1):
+                res = t_in - target[p]
+                loss += weight[p] * res * res
+            continue
+        m = 0
+        for i in range(n):
+            if lo[i] <= up:
+                cand[m] = i
+                m += 1
+                if lo[i] < lo[cand[0]]:  # the nearest ball first: its distance prunes the others sooner
+                    cand[m - 1] = cand[0]
+                    cand[0] = i
+        for a in range(m):
+            i = cand[a]
+            kx[a] = params[3 * i]
+            ky[a] = params[3 * i + 1]
+            kz[a] = params[3 * i + 2]
+            rr = params[3 * n + i]
+            kr[a] = rr if rr >= rmin else rmin  # noqa: FURB136
+        for p in range(p0, p1):
+            x = pts[p, 0]
+            y = pts[p, 1]
+            zz = pts[p, 2]
+            best = np.inf
+            ib = -1
+            bd = 0.0
+            for a in range(m):
+                i = cand[a]
+                ex = x - kx[a]  # _ball_d2's arithmetic
+                ey = y - ky[a]
+                ez = zz - kz[a]
+                d2 = ex * ex + ey * ey + ez * ez
+                r = kr[a]
+                # |p - c| - r < best  <=>  d2 < (best + r)^2 when best + r > 0
+                lim = best + r
+                if lim > 0.0 and d2 >= lim * lim:
+                    continue
+                d = np.sqrt(d2)
+                sd = d - r
+                if sd < best:
+                    best = sd
+                    ib = i
+                    bd = d
+            w = weight[p]
+            if best > cut:
+                res = -target[p]
+                loss += w * res * res
+                continue
+            if best < -cut:
+                res = 1.0 - target[p]
+                loss += w * res * res
+                continue
+            u = 1.0 / (1.0 + np.exp(best / eps))
+            res = u - target[p]
+            loss += w * res * res
+            gsd = 2.0 * w * res * (-u * (1.0 - u) / eps)
+            i = ib
+            if bd > 1e-12:
+                grad[3 * i] += gsd * (params[3 * i] - x) / bd
+                grad[3 * i + 1] += gsd * (params[3 * i + 1] - y) / bd
+                grad[3 * i + 2] += gsd * (params[3 * i + 2] - zz) / bd
+            if params[3 * n + i] >= rmin:
+                grad[3 * n + i] -= gsd
+    return loss, grad
+
+
+@pytest.mark.parametrize("eps", [1.0, 0.3])
+def test_min_loss_is_the_point_by_point_loop_bit_for_bit(eps):
+    """min_union_loss finds each point's nearest ball candidate by candidate over the block (a loop the
+    compiler vectorises): the loss and gradient of the loop over each point's candidates, bit for bit."""
+    from msm.fitting.methods import FitGrid
+
+    grid = FitGrid(Solid(shapes.spheroid(30.0, 20.0, 20.0)), target_voxels=30_000)
+    s = grid.samples(block=4)
+    rng = np.random.default_rng(6)
+    mid = 0.5 * np.array(grid.dims, float)
+    for n in (1, 7, 30):
+        c = mid + rng.normal(0, 5.0, (n, 3))
+        x = np.concatenate([c.ravel(), rng.uniform(2.0, 9.0, n)])
+        x[-1] = 0.2  # below the smallest radius, held at rmin
+        if n > 2:
+            x[3:6], x[3 * n + 1] = x[0:3], x[3 * n]  # two coincident balls
+        for blocks in (s, s.one_block()):
+            args = (blocks.pts, blocks.target, blocks.weight, blocks.bstart, blocks.bcen, blocks.brad, eps, 0.5)
+            loss, g = K.min_union_loss(x, *args)
+            want, gwant = _min_loss_point_by_point(x, *args)
+            assert loss == want and np.array_equal(g, gwant)
 
 
 @pytest.mark.parametrize("eps", [1.0, 0.3])
@@ -286,7 +408,7 @@ def test_one_pass_contributions_are_those_of_every_ball_in_one_sort_bit_for_bit(
         c[2], r[2] = c[0] + 0.001, 0.5 * r[0]
         c[-1, 0] += 0.5 if trial % 2 else 0.0
         args = (cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny)
-        vs, vu, vi, uu, ui = K.column_unique(*args, c, r)
+        _, vu, vi, uu, ui = K.column_unique(*args, c, r)
         want = _unique_every_ball(*args, c, r)
         assert (vu, vi) == want[:2]
         assert np.array_equal(uu, want[2]) and np.array_equal(ui, want[3])

@@ -68,14 +68,14 @@ class FitGrid:
         weight 8.  The points are grouped in cubes of ``block`` voxels (see
         :func:`msm.fitting._kernels.min_union_loss`).
         """
-        idx = np.indices(self.dims).reshape(3, -1).T
-        sd = self.sd.reshape(-1)
-        frac = self.frac.reshape(-1)
-        near = np.abs(sd) <= band
-        coarse = (idx % 2 == 0).all(axis=1) & ~near & (sd <= far)
-        keep = near | coarse
+        nx, ny, nz = self.dims
+        near = np.abs(self.sd) <= band
+        even = ((np.arange(nx) % 2 == 0)[:, None, None] & (np.arange(ny) % 2 == 0)[None, :, None]
+                & (np.arange(nz) % 2 == 0)[None, None, :])
+        keep = near | (even & ~near & (self.sd <= far))
         w = np.where(near, 1.0, 8.0)[keep]
-        pts = idx[keep]
+        frac = self.frac
+        pts = np.argwhere(keep)  # the voxels in C order, as np.indices flattened and masked
         cell = pts // int(block)
         nb = cell.max(axis=0) + 1
         key = (cell[:, 0] * nb[1] + cell[:, 1]) * nb[2] + cell[:, 2]
