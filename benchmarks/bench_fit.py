@@ -25,6 +25,18 @@ near N = 100" without figures), and no stored peer figure reaches msm's IoU
 at any N, so the target is msm's IoU (above every stored peer IoU) within
 the slowest peer time the issue gives at N = 100, 3 CPU s.
 
+Session 6 figures (one sitting per group, load average 4.8 to 5.6 at N <= 20 and 4.5 to 6.0 at N =
+50 and 100; the code before (e416137) and after alternated process by process, medians of 10 fits at
+N <= 20 and of 3 at N = 50 and 100; the same spheres, report values and stored hull bit for bit in
+all 43 fits of this benchmark's table and --speed; README table): N = 5 to 20 0.46 to 0.87 CPU s
+(were 0.51 to 0.93), N = 50 1.20 to 1.98 s (were 1.47 to 2.88), N = 100 2.67 to 3.62 s (were 3.66 to
+4.35), strawberry included.  The soft loss's nearest-ball search runs candidate by candidate over a
+block's points (vectorised, the same tests per point in the same order), the parking's contributions
+(column_unique) visit only the balls over a column, and the report, the BLAS limit, the stored hull
+and the inside distance transforms lost set-up done again per call (the report's surface distances,
+lemon, load 5: N = 100 0.23 -> 0.11 s, N = 20 0.081 -> 0.059 s).  Run to run, a fit's CPU time
+varies by +-15% on this machine when shared (the lemon at N = 20: 0.67 to 1.00 s).
+
 Session 5 figures (one sitting, load average 5.8 to 7.3, medians of 3, the
 code before (799eafe) and after run in turn; the same spheres bit for bit in
 all 41 fits of this benchmark's table and --speed; README table): N = 5 to
@@ -169,6 +181,12 @@ def speed(a):
           f"{time.perf_counter() - w0:.2f} s wall")
     print("peer figures are stored ones (shared/benchmarks/fitting-peers.md): CLUMP, MSS and MorphIt are not "
           "installed here")
+    from msm.dem.aot import why_not
+
+    why = why_not()
+    print("timed: one msm.fit(path, n=N) call in this warm process (mesh load, fit, report metrics, the stored "
+          "hull), CPU s = process time; fitting kernels: "
+          + ("built ahead of time" if why is None else f"numba JIT ({why}; compiled or cache-loaded in the warm-up)"))
     hdr = (f"{'scan':<16} {'N':>4} {'CPU s':>6} {'wall s':>6} {'load':>5} {'IoU':>7} {'vox IoU':>7}  "
            f"{'fastest peer with IoU >= ours (stored)':<40} {'peer at this N (stored)':<28}")
     print(hdr)

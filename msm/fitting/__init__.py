@@ -688,7 +688,7 @@ def _shape_hull_body(shape, model):
         _, valid = trimesh.util.unitize(trimesh.triangles.cross(tri), check_valid=True)
         key = (hv * (10 ** trimesh.util.decimal_to_digits(trimesh.tol.merge))).round().astype(np.int64)
         plain = bool(valid.all()) and len(np.unique(key, axis=0)) == len(key)
-    except Exception:  # pragma: no cover - qhull refused (trimesh retries with QJ): trimesh's own way
+    except Exception:  # noqa: BLE001  # pragma: no cover - qhull refused (trimesh retries with QJ): trimesh's own way
         plain = False
     if not plain:  # pragma: no cover - a degenerate or near-duplicate hull vertex: trimesh's own way
         return shape_reference(shape, model)
