@@ -49,7 +49,7 @@ class FitGrid:
         self.inside = self.frac >= 0.5
         if not self.inside.any():
             raise ValueError("the shape is thinner than the fitting grid; it has almost no volume")
-        din = ndimage.distance_transform_edt(self.inside)
+        din = _edt_cropped(self.inside)
         dout = ndimage.distance_transform_edt(~self.inside)
         # signed distance to the surface in voxels, negative inside
         self.sd = np.where(self.inside, -(din - 0.5), dout - 0.5)
@@ -68,14 +68,14 @@ class FitGrid:
         weight 8.  The points are grouped in cubes of ``block`` voxels (see
         :func:`msm.fitting._kernels.min_union_loss`).
         """
-        idx = np.indices(self.dims).reshape(3, -1).T
-        sd = self.sd.reshape(-1)
-        frac = self.frac.reshape(-1)
-        near = np.abs(sd) <= band
-        coarse = (idx % 2 == 0).all(axis=1) & ~near & (sd <= far)
-        keep = near | coarse
+        nx, ny, nz = self.dims
+        near = np.abs(self.sd) <= band
+        even = ((np.arange(nx) % 2 == 0)[:, None, None] & (np.arange(ny) % 2 == 0)[None, :, None]
+                & (np.arange(nz) % 2 == 0)[None, None, :])
+        keep = near | (even & ~near & (self.sd <= far))
         w = np.where(near, 1.0, 8.0)[keep]
-        pts = idx[keep]
+        frac = self.frac
+        pts = np.argwhere(keep)  # the voxels in C order, as np.indices flattened and masked
         cell = pts // int(block)
         nb = cell.max(axis=0) + 1
         key = (cell[:, 0] * nb[1] + cell[:, 1]) * nb[2] + cell[:, 2]
@@ -88,6 +88,25 @@ class FitGrid:
         brad = 0.5 * np.linalg.norm(hi - lo, axis=1) + 1e-9
         return Samples(np.ascontiguousarray(pts), np.ascontiguousarray(tgt, np.float32),
                        np.ascontiguousarray(w), bstart, np.ascontiguousarray(bcen), brad)
+
+
+def _edt_cropped(mask):
+    """``scipy.ndimage.distance_transform_edt(mask)``, bit for bit, computed in the box of ``mask``'s
+    voxels grown by one (the rest is 0).
+
+    For a voxel in the box, a background voxel outside it has a nearer one on the box's face
+    (clamped into the box: the grown layer is background), so the nearest is found in the box,
+    and the distance is the square root of the same integer.
+    """
+    from scipy import ndimage
+
+    if not mask.any():
+        return np.zeros(mask.shape)
+    nz = [np.flatnonzero(mask.any(axis=tuple(b for b in range(mask.ndim) if b != a))) for a in range(mask.ndim)]
+    box = tuple(slice(max(int(k[0]) - 1, 0), min(int(k[-1]) + 2, mask.shape[a])) for a, k in enumerate(nz))
+    out = np.zeros(mask.shape)
+    out[box] = ndimage.distance_transform_edt(mask[box])
+    return out
 
 
 class Samples(NamedTuple):
@@ -292,8 +311,6 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
 
     Returns centres (n, 3) and radii (n,) in voxel units (copies).
     """
-    from scipy import ndimage
-
     c = np.array(centers_v, float)
     r = np.array(radii_v, float)
     order = np.argsort(contributions)[:k]
@@ -305,7 +322,7 @@ def relocate_weakest(grid: FitGrid, centers_v, radii_v, contributions, k=1):
         return c, r
     # the distance to the uncovered region's outside after adding a ball B is min(dt, dist(., B)):
     # one transform, then a local update per placed ball
-    dt = ndimage.distance_transform_edt(unc)
+    dt = _edt_cropped(unc)
     for s in order:
         p = np.unravel_index(int(np.argmax(dt)), grid.dims)
         if dt[p] <= 0:
@@ -384,11 +401,22 @@ def single_thread_blas():
     L-BFGS-B makes many tiny BLAS calls; on a busy machine OpenBLAS's
     spinning worker threads make each of them ten times slower.
     """
-    from threadpoolctl import ThreadpoolController
+    import sys
 
-    # a fresh look each time: a BLAS loaded after the first call (scipy's own) must be limited too
-    with ThreadpoolController().limit(limits=1, user_api="blas"):
+    # the libraries are looked up again when a module was imported since (a BLAS loaded after the
+    # first call, scipy's own, must be limited too); the look-up (2.5 to 5 ms) was 0.03 to 0.05 CPU s
+    # of the ten optimise calls of an N = 20 fit
+    ctl = _BLAS.get("controller")
+    if ctl is None or _BLAS.get("modules") != len(sys.modules):
+        from threadpoolctl import ThreadpoolController
+
+        ctl = _BLAS["controller"] = ThreadpoolController()
+        _BLAS["modules"] = len(sys.modules)
+    with ctl.limit(limits=1, user_api="blas"):
         yield
+
+
+_BLAS = {}  # the threadpoolctl controller single_thread_blas reuses, and len(sys.modules) when made
 
 
 def optimize(grid: FitGrid, centers_v, radii_v, *, samples=None, stages=((1.0, 50), (0.3, 70)), loss="min"):
