@@ -47,6 +47,11 @@ __all__ = ["Scene", "Trajectory", "fill_bin"]
 
 G = 9.81
 CHUNK_STEPS = 4000
+# s: with ``until_rest`` the rest criterion is checked at every multiple of this much simulated time
+# (whole steps) from the start of the run, whatever the list rebuilds do to the chunks (it was
+# checked only at the end of a chunk of CHUNK_STEPS that no rebuild cut short: the 1000-apple bin
+# rebuilt 440 times in 1.64 s and met its first check 1.5 s after it had come to rest... see README)
+REST_CHECK_TIME = 0.01
 SLEEP_SPEED = 1e-3        # m/s, default speed of a body's points below which it counts as quiet
 SLEEP_TIME = 0.05         # s, default time a body must stay quiet before it sleeps
 MAX_OVERLAP_FRACTION = 0.5
@@ -474,7 +479,8 @@ class Scene:
             measurable (the 1000-clump lattice of benchmarks/bench_scene.py).
         until_rest : bool
             Stop early once the total kinetic energy falls below ``rest_energy``
-            (J; default 1e-7 J per body... see :meth:`settle`).
+            (J; default 1e-7 J per body... see :meth:`settle`), checked every
+            ``REST_CHECK_TIME`` (0.01 s) of simulated time from the run's start.
         threads : int, optional
             numba threads for this run (default: one below ``PARALLEL_MIN_SPHERES``
             sub-spheres, numba's setting above).  Results do not depend on it.
@@ -595,8 +601,10 @@ class Scene:
             done = 0
             t = t_run0 = self.time
             stopped_at_rest = False
+            # the steps between rest checks (until_rest): the stop does not depend on the rebuilds
+            check = max(1, int(round(REST_CHECK_TIME / dt))) if until_rest else CHUNK_STEPS
             while done < n_total:
-                n = min(CHUNK_STEPS, n_total - done)
+                n = min(CHUNK_STEPS, n_total - done, check - done % check)
                 # one thread: the plain-loop kernel (no parallel region per pass and step)
                 status, steps, rec = R.advance(st, n, done, stride, t, dt, self.gravity,
                                                max_overlap_fraction=max_overlap_fraction,
@@ -621,14 +629,14 @@ class Scene:
                                           "features at once; the mesh is finer than the spheres")
                 if status == E.IMPACT_OVERFLOW:
                     st["impacts"] = np.concatenate([st["impacts"], np.zeros_like(st["impacts"])], axis=1)
-                if status == E.REBUILD:
-                    R.rebuild(st)
-                if until_rest and status == E.OK:
+                if until_rest and status in (E.OK, E.REBUILD) and done % check == 0:
                     ke = sum(float(E.kinetic_energy(b, st["vel"], st["Lb"], st["mass"], st["inertia"]))
                              for b in range(B))
-                    if ke < rest_energy:
+                    if ke < rest_energy:  # (a rebuild due is left to the next run's start)
                         stopped_at_rest = True
                         break
+                if status == E.REBUILD:
+                    R.rebuild(st)
             t_last = next((float(a[-1]) for a in reversed(frames["time"]) if len(a)), t)
             if coarse > stride and t_last < t - 0.5 * dt:
                 last = R.first_frame(st, t, self.gravity, record_contacts)  # the end state, always
@@ -693,7 +701,8 @@ class Scene:
 
     def settle(self, *, max_time=3.0, rest_energy=None, **kwargs) -> Trajectory:
         """Run until the bodies are at rest (total kinetic energy below ``rest_energy``
-        J, default 1e-7 J per kg of bodies and m/s^2 of gravity) or ``max_time`` s."""
+        J, default 1e-7 J per kg of bodies and m/s^2 of gravity, checked every
+        ``REST_CHECK_TIME`` = 0.01 s of simulated time) or ``max_time`` s."""
         return self.run(max_time, until_rest=True, rest_energy=rest_energy, **kwargs)
 
     def drop_body(self, body, height, *, xy=None, orientation=None, material="apple", seed=None,

@@ -361,25 +361,29 @@ def rebuild(st):
             sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
-    # the springs of pairs that stay in the list keep their history
-    new_shear = np.zeros((len(pairs), st["pair_shear"].shape[1]))
+    # the pairs that stay in the list keep their springs and their slots of the last step: what
+    # a sleeping body's neighbour reads of them before pass 2 (``_partners_quiet``: is every body
+    # it touches quiet?) and a pair of two sleepers keeps unevaluated.  (Zeroed slots let a body
+    # fall asleep at the first step after a rebuild beside a body still moving, so the run
+    # depended on when the lists were rebuilt, i.e. on the skin; without sleep nothing reads a
+    # slot before pass 2 rewrites it.)
+    npairs = len(pairs)
+    new = {k: np.zeros((npairs,) + st[k].shape[1:]) for k in ("pair_shear", "pair_f", "pair_mi", "pair_mj", "pair_q")}
     old = st["pairs"]
-    if len(old) and len(pairs):
+    if len(old) and npairs:
         ko = old[:, 0].astype(np.int64) * S + old[:, 1]
         kn = pairs[:, 0].astype(np.int64) * S + pairs[:, 1]
         at = np.minimum(np.searchsorted(ko, kn), len(ko) - 1)
         hit = ko[at] == kn
-        new_shear[hit] = st["pair_shear"][at[hit]]
+        for k, a in new.items():
+            if st[k].shape[0] == len(old):
+                a[hit] = st[k][at[hit]]
     st["pairs"] = np.ascontiguousarray(pairs)
-    st["pair_shear"] = new_shear
-    npairs = len(pairs)
+    st.update(new)
     st["pcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=S))]).astype(np.int64)
     order = np.argsort(pairs[:, 1], kind="stable")
     st["jcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 1], minlength=S))]).astype(np.int64)
     st["jlist"] = order.astype(np.int64)
-    for k in ("pair_f", "pair_mi", "pair_mj"):
-        st[k] = np.zeros((npairs, 3))
-    st["pair_q"] = np.zeros((npairs, E.N_Q))
     pair_body = np.zeros(B, np.int8)
     if npairs:
         pair_body[st["sph_body"][pairs.reshape(-1)]] = 1
