@@ -69,6 +69,8 @@ def worker(path, steps, sleep):
     with open(path, "rb") as f:
         sc = pickle.load(f)
     dt = sc._state["limits"].automatic
+    warm = pickle.loads(pickle.dumps(sc))
+    warm.run(3 * dt, sleep=sleep, record_every=0.01)  # numba loads (or compiles) the kernels: not timed
     nb0 = sc._state["n_builds"]
     w0, c0 = time.perf_counter(), time.process_time()
     tr = sc.run(steps * dt, sleep=sleep, record_every=0.01)

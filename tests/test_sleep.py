@@ -156,3 +156,28 @@ def test_a_force_change_or_sleep_off_wakes_the_sleepers():
     sc.run(0.2, sleep=True, threads=1)
     tr = sc.run(0.02, sleep=False, threads=1)
     assert tr.params["asleep_end"] == 0 and sc._state["asleep"].sum() == 0
+
+
+def test_sleeping_pile_does_not_depend_on_the_skin():
+    """The lists' skin changes only the cost (Scene.run docstring), with sleeping bodies too: a
+    pair kept at a rebuild keeps its slots, so a body beside a moving one does not fall asleep
+    at the first step after a rebuild (it did: the result depended on when the lists were
+    rebuilt).  Fixed skins of 7.5 and 2 mm and the adaptive default, bit for bit."""
+    from msm.dem.containers import OpenBox
+    from msm.dem.scene import fill_bin
+
+    apple = msm.MultiSphere([[0, 0, 0], [0, 0, 0.012], [0, 0, -0.012], [0.012, 0, 0], [-0.012, 0, 0]],
+                            [0.035, 0.03, 0.03, 0.03, 0.03], density=801.0, name="apple")
+    out = {}
+    for skin in (7.5e-3, 2e-3, None):
+        sc = fill_bin(apple, 30, OpenBox((0.3, 0.3, 0.3), material="wood"), seed=1, material="apple",
+                      fill_height=0.35)
+        tr = sc.run(1.1, sleep=True, record_every=0.01, skin=skin, threads=1)
+        out[skin] = (sc._state["pos"].copy(), sc._state["quat"].copy(), sc._state["n_builds"],
+                     tr.params["asleep_end"])
+    ref = out[7.5e-3]
+    assert ref[3] > 0  # bodies slept
+    for skin in (2e-3, None):
+        assert np.array_equal(out[skin][0], ref[0]) and np.array_equal(out[skin][1], ref[1]), skin
+        assert out[skin][3] == ref[3]
+    assert out[2e-3][2] > ref[2]  # (the small skin rebuilt more often)

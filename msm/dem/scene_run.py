@@ -341,6 +341,30 @@ def _empty_pairs(st, S):
     st["pair_q"] = np.zeros((0, N_Q))
 
 
+# the adaptive list skin (``st["skin_auto"]``, Scene.run's default skin): at least this fraction of
+# the largest (``st["skin"]``), and as much as the fastest body's points need to stay inside
+# ``skin / 2`` for LIST_STEPS steps at their speed of the rebuild
+LIST_STEPS = 200
+MIN_SKIN_FRACTION = 0.5
+
+
+def list_skin(st):
+    """The skin of the lists about to be built (m): ``st["skin"]``, or with ``st["skin_auto"]`` a
+    smaller one while every body is slow: ``2 LIST_STEPS dt max(|v| + reach |w|)`` within
+    [MIN_SKIN_FRACTION, 1] x ``st["skin"]``.  Any skin gives the same results (a pair out of
+    reach adds nothing, and the lists are rebuilt before a sphere can move ``skin / 2``), only
+    the cost differs: the pairs listed grow with the skin (a settled pile of five-sphere apples:
+    21,000 at 7.5 mm, 14,400 at 5 mm, 3,300 touching), the rebuilds shrink with it.  Moving
+    surfaces keep the fixed skin (a sleeping body near one wakes within the skin)."""
+    skin = st["skin"]
+    if not st.get("skin_auto") or skin <= 0.0:
+        return skin
+    w2 = np.sum((st["Lb"] * st["inv_inertia"]) ** 2, axis=1)  # |w|: the body frame's, the same length
+    v = np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)
+    vmax = float(v.max()) if len(v) else 0.0
+    return float(min(skin, max(MIN_SKIN_FRACTION * skin, 2.0 * LIST_STEPS * st["skin_dt"] * vmax)))
+
+
 def rebuild(st):
     """Verlet lists for the current positions: sphere pairs (history merged), mesh candidates."""
     from . import engine as E
@@ -351,7 +375,7 @@ def rebuild(st):
     E.world_spheres(st["pos"], st["Rm"], st["sph_body"], st["sph_off"], st["sph_x"])
     B = st["pos"].shape[0]
     S = st["sph_x"].shape[0]
-    skin = st["skin"]
+    skin = st["list_skin"] = list_skin(st)
     near = np.zeros(B, np.int8)
     pairs = np.zeros((0, 2), np.int32)
     if B > 1:
@@ -381,9 +405,12 @@ def rebuild(st):
     st["pairs"] = np.ascontiguousarray(pairs)
     st.update(new)
     st["pcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=S))]).astype(np.int64)
-    order = np.argsort(pairs[:, 1], kind="stable")
+    # the rows by j, stably (np.argsort(pairs[:, 1], kind="stable"), a fifth of its time: one sort of
+    # the keys j << 32 | row, all distinct)
+    order = (pairs[:, 1].astype(np.int64) << 32) | np.arange(npairs, dtype=np.int64)
+    order.sort()
     st["jcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 1], minlength=S))]).astype(np.int64)
-    st["jlist"] = order.astype(np.int64)
+    st["jlist"] = order & 0xFFFFFFFF
     pair_body = np.zeros(B, np.int8)
     if npairs:
         pair_body[st["sph_body"][pairs.reshape(-1)]] = 1
@@ -397,12 +424,28 @@ def rebuild(st):
             xm = _mesh_frame(st, xm)
             st["msh_build"] = st["msh_pose"].copy()
             st["msh_reach"] = float(np.max(np.linalg.norm(st["sph_x"] - st["msh_pose"][9:12], axis=1))) + skin
+        rad, sub = st["sph_rad"], None
+        if not st.get("msh_moving"):
+            # the bodies first: a sphere within r + skin of a triangle lies in a body whose centre is
+            # within reach + skin of it (reach >= |offset| + r); only their spheres are looked up (a
+            # bin of 1000 apples: a fifth of them; 4.7 -> ~1 ms a rebuild, the same candidates)
+            bc = np.zeros(B + 1, np.int64)
+            mesh_candidates_kernel(st["pos"], st["reach"] * (1.0 + 1e-9) + 1e-12, skin, st["mesh"], bc,
+                                   np.empty(0, np.int64))  # (counts only: nothing fits)
+            sub = np.flatnonzero((bc[1:] != 0)[st["sph_body"]])
+            xm, rad = np.ascontiguousarray(xm[sub]), np.ascontiguousarray(rad[sub])
+            cs = np.zeros(len(sub) + 1, np.int64)
         while True:
             tris = np.empty(cap, np.int64)
-            n = int(mesh_candidates_kernel(xm, st["sph_rad"], skin, st["mesh"], cc, tris))
+            n = int(mesh_candidates_kernel(xm, rad, skin, st["mesh"], cc if sub is None else cs, tris))
             if n <= cap:
                 break
             cap = int(1.25 * n) + 16
+        if sub is not None:  # the CSR of every sphere
+            per = np.zeros(S, np.int64)
+            per[sub] = np.diff(cs)
+            cc[0] = 0
+            np.cumsum(per, out=cc[1:])
         st["cand_tris"] = tris[:n]
         per = np.diff(cc)
         near[st["sph_body"][per > 0]] = 1
@@ -414,7 +457,8 @@ def rebuild(st):
         from .events import ensure_slots
 
         bb = st["sph_body"][pairs.astype(np.int64)]
-        key = np.unique(bb[:, 0] * B + bb[:, 1])  # the body pairs in contact range (1-D: 40x np.unique(axis=0))
+        key = np.sort(bb[:, 0] * B + bb[:, 1])  # the body pairs in contact range (np.unique: 6x the time)
+        key = key[np.r_[True, key[1:] != key[:-1]]]
         n_part = np.bincount(key // B, minlength=B) + np.bincount(key % B, minlength=B)
         n_open = (st["ev"][0][:, :, 0] >= 0).sum(axis=1)
         ensure_slots(st, int((n_part + n_open).max()) + st["pl_point"].shape[0] + 4)
@@ -525,7 +569,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
         else:
             times, st["pl_tab"] = _motion_samples(st, n, step0, dt, t_origin)
             n = len(times)
-    skin = st["skin"]
+    skin = st.get("list_skin", st["skin"])  # the skin the lists were built with
     if st.get("msh_moving"):
         # the lists stay valid while a sphere moves less than skin / 2 relative to the mesh: the
         # bodies get what the mesh's own drift since the build leaves (a shorter chunk, or a
