@@ -468,7 +468,8 @@ class Scene:
             Verlet margin, default a quarter of the smallest sub-sphere radius.  The
             list holds the sub-sphere pairs of different bodies closer than
             ``r_i + r_j + skin`` and is rebuilt once a sphere has moved ``skin / 2``;
-            results do not depend on it (to summation order), only the cost does.  In a
+            results do not depend on it (to summation order; with sleeping bodies too), only
+            the cost does.  In a
             pile of fruit of overlapping sub-spheres the pairs grow with the skin's shell
             around each sphere: half the largest radius (the old default) kept about 10
             pairs per sub-sphere in a pile of 20-sphere apples, a quarter of the smallest
@@ -476,7 +477,12 @@ class Scene:
             rebuild costs about one step, and with ``skin / 2 = r_min / 8`` a body at
             impact speed ``v`` rebuilds every ``r_min / (8 v dt)`` steps (hundreds at
             the usual steps), so the smaller skin costs sparse, fast scenes nothing
-            measurable (the 1000-clump lattice of benchmarks/bench_scene.py).
+            measurable (the 1000-clump lattice of benchmarks/bench_scene.py).  Not given,
+            each rebuild takes at most that skin, less where the pairs listed out of
+            contact cost more than the rebuilds a smaller skin brings
+            (:func:`msm.dem.scene_run.list_skin`: a settling bin of 1000 apples lists
+            6,000 sphere pairs instead of 21,000); moving surfaces keep it fixed.  A pile
+            run so gives the same bits as at fixed skins of 7.5 and 2 mm (tests/test_sleep.py).
         until_rest : bool
             Stop early once the total kinetic energy falls below ``rest_energy``
             (J; default 1e-7 J per body... see :meth:`settle`), checked every
@@ -512,6 +518,7 @@ class Scene:
             raise ValueError("the scene has no bodies; add some with scene.add_body(...)")
         # the default skin: a quarter of the smallest sub-sphere radius (see the docstring)
         rmin = min(float(i.template.radii.min()) for i in self.instances)
+        skin_auto = skin is None
         skin = 0.25 * rmin if skin is None else float(skin)
         if not (np.isfinite(skin) and skin > 0):
             raise ValueError(f"skin must be a positive distance (m), got {skin!r}")
@@ -533,6 +540,10 @@ class Scene:
             self._state["fresh"] = True
         st = self._state
         st["ev_par"][1] = 1.0 if contact_events else 0.0
+        # the default skin is the largest the lists use: each rebuild may take a smaller one, where the
+        # pairs out of contact cost more than the rebuilds it brings (scene_run.list_skin; the results
+        # do not depend on it; moving surfaces keep the fixed skin)
+        st["skin_auto"] = skin_auto and not st["has_motion"]
         if impact_speed is not None and not (np.isfinite(impact_speed) and impact_speed > 0):
             raise ValueError(f"impact_speed must be a positive speed (m/s), got {impact_speed!r}; "
                              "give None for the automatic estimate")
@@ -586,6 +597,7 @@ class Scene:
         if "sleep_gravity" in st and not np.array_equal(st["sleep_gravity"], g_now):
             R.wake_all(st)  # a force changed: every sleeper wakes
         st["sleep_gravity"] = g_now.copy()
+        st["skin_dt"] = dt
         R.sleep_state(st, sleep=sleep, sleep_speed=sleep_speed, sleep_steps=math.ceil(sleep_time / dt - 1e-9),
                       rest_speed2=2e-5 * float(np.linalg.norm(self.gravity)) * st["reach"])
         old_threads = numba.get_num_threads()
@@ -602,9 +614,11 @@ class Scene:
             t = t_run0 = self.time
             stopped_at_rest = False
             # the steps between rest checks (until_rest): the stop does not depend on the rebuilds
-            check = max(1, int(round(REST_CHECK_TIME / dt))) if until_rest else CHUNK_STEPS
+            check = max(1, int(round(REST_CHECK_TIME / dt))) if until_rest else 0
             while done < n_total:
-                n = min(CHUNK_STEPS, n_total - done, check - done % check)
+                n = min(CHUNK_STEPS, n_total - done)
+                if check:
+                    n = min(n, check - done % check)
                 # one thread: the plain-loop kernel (no parallel region per pass and step)
                 status, steps, rec = R.advance(st, n, done, stride, t, dt, self.gravity,
                                                max_overlap_fraction=max_overlap_fraction,

@@ -11,6 +11,8 @@ plane) and ``msm.Scene`` both build their state here and run it through
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["engine_state", "rebuild", "start", "advance", "first_frame", "rec_buffers"]
@@ -341,28 +343,39 @@ def _empty_pairs(st, S):
     st["pair_q"] = np.zeros((0, N_Q))
 
 
-# the adaptive list skin (``st["skin_auto"]``, Scene.run's default skin): at least this fraction of
-# the largest (``st["skin"]``), and as much as the fastest body's points need to stay inside
-# ``skin / 2`` for LIST_STEPS steps at their speed of the rebuild
-LIST_STEPS = 200
-MIN_SKIN_FRACTION = 0.5
+# the adaptive list skin (``st["skin_auto"]``, Scene.run's default skin): what a rebuild costs, in
+# listed pair-steps per sub-sphere (a pair out of contact costs ~50 ns a step in pass 2 and the gather
+# of pass 3, a rebuild ~1 us per sub-sphere: the 1000-apple bin), and the smallest fraction of the
+# largest skin a list takes
+REBUILD_PAIR_STEPS = 20.0
+MIN_SKIN_FRACTION = 0.1
 
 
-def list_skin(st):
-    """The skin of the lists about to be built (m): ``st["skin"]``, or with ``st["skin_auto"]`` a
-    smaller one while every body is slow: ``2 LIST_STEPS dt max(|v| + reach |w|)`` within
+def list_skin(st, pairs):
+    """The skin (m) of the lists about to be built, given the sphere ``pairs`` (n, 2) of the
+    largest, ``st["skin"]`` (the current ``sph_x``): that one, or with ``st["skin_auto"]`` the
+    skin ``s`` that balances the listed pairs out of contact (about ``n_free s / skin``) against
+    the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's points' speed,
+    ``|v| + reach |w|``): ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within
     [MIN_SKIN_FRACTION, 1] x ``st["skin"]``.  Any skin gives the same results (a pair out of
     reach adds nothing, and the lists are rebuilt before a sphere can move ``skin / 2``), only
-    the cost differs: the pairs listed grow with the skin (a settled pile of five-sphere apples:
-    21,000 at 7.5 mm, 14,400 at 5 mm, 3,300 touching), the rebuilds shrink with it.  Moving
-    surfaces keep the fixed skin (a sleeping body near one wakes within the skin)."""
+    the cost differs: a settled pile of five-sphere apples lists 21,000 sphere pairs at 7.5 mm,
+    6,100 at 1.5 mm, 3,300 touching; a sparse scene keeps the largest.  Moving surfaces keep the
+    fixed skin (a sleeping body near one wakes within the skin)."""
     skin = st["skin"]
-    if not st.get("skin_auto") or skin <= 0.0:
+    if not st.get("skin_auto") or skin <= 0.0 or not len(pairs):
+        return skin
+    i, j = pairs[:, 0], pairs[:, 1]
+    x, r = st["sph_x"], st["sph_rad"]
+    d2 = np.sum((x[j] - x[i]) ** 2, axis=1)
+    n_free = int(np.count_nonzero(d2 >= (r[i] + r[j]) ** 2))
+    if n_free == 0:
         return skin
     w2 = np.sum((st["Lb"] * st["inv_inertia"]) ** 2, axis=1)  # |w|: the body frame's, the same length
-    v = np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)
-    vmax = float(v.max()) if len(v) else 0.0
-    return float(min(skin, max(MIN_SKIN_FRACTION * skin, 2.0 * LIST_STEPS * st["skin_dt"] * vmax)))
+    v = float(np.max(np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)))
+    S = x.shape[0]
+    s = math.sqrt(2.0 * REBUILD_PAIR_STEPS * S * v * st["skin_dt"] * skin / n_free)
+    return float(min(skin, max(MIN_SKIN_FRACTION * skin, s)))
 
 
 def rebuild(st):
@@ -375,7 +388,7 @@ def rebuild(st):
     E.world_spheres(st["pos"], st["Rm"], st["sph_body"], st["sph_off"], st["sph_x"])
     B = st["pos"].shape[0]
     S = st["sph_x"].shape[0]
-    skin = st["list_skin"] = list_skin(st)
+    skin = st["skin"]
     near = np.zeros(B, np.int8)
     pairs = np.zeros((0, 2), np.int32)
     if B > 1:
@@ -385,6 +398,13 @@ def rebuild(st):
             sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
+    skin = st["list_skin"] = list_skin(st, pairs)
+    if skin < st["skin"] and len(pairs):  # the pairs of the smaller skin (those find_pairs gives with it)
+        i, j = pairs[:, 0], pairs[:, 1]
+        x, r = st["sph_x"], st["sph_rad"]
+        dx, dy, dz = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
+        cut = (r[i] + skin) + r[j]
+        pairs = np.ascontiguousarray(pairs[dx * dx + dy * dy + dz * dz < cut * cut])
     # the pairs that stay in the list keep their springs and their slots of the last step: what
     # a sleeping body's neighbour reads of them before pass 2 (``_partners_quiet``: is every body
     # it touches quiet?) and a pair of two sleepers keeps unevaluated.  (Zeroed slots let a body
