@@ -7,7 +7,9 @@ The bin scene: 1000 five-sphere apples (7 cm) inserted at random
 total kinetic energy is below the rest threshold, or `--max-time` seconds of simulated time.
 Prints wall and CPU time, simulated time, whether it came to rest, and the pile's height.
 
-Run: python benchmarks/bench_bin_settle.py [--k 1000] [--max-time 3.0] [--sleep]
+Run: python benchmarks/bench_bin_settle.py [--k 1000] [--max-time 3.0] [--sleep] [--no-events]
+(--no-events: Scene.run(contact_events=False), the same motion without the per-partner contact
+events, which cost about a third of the step of the settling pile.)
 """
 import argparse
 import time
@@ -24,6 +26,8 @@ def main():
     ap.add_argument("--k", type=int, default=1000)
     ap.add_argument("--max-time", type=float, default=3.0)
     ap.add_argument("--sleep", action="store_true", help="let quiet apples sleep (Scene.run(sleep=True), issue 14)")
+    ap.add_argument("--no-events", action="store_true",
+                    help="without the contact events (contact_events=False: the same motion, no event table)")
     a = ap.parse_args()
     apple = msm.MultiSphere([[0, 0, 0], [0, 0, 0.012], [0, 0, -0.012], [0.012, 0, 0], [-0.012, 0, 0]],
                             [0.035, 0.03, 0.03, 0.03, 0.03], density=801.0, name="apple")
@@ -32,14 +36,15 @@ def main():
     sc = fill_bin(apple, a.k, box, seed=1, material="apple", fill_height=0.9)
     t_ins = time.perf_counter() - t0
     w0, c0 = time.perf_counter(), time.process_time()
-    tr = sc.settle(max_time=a.max_time, record_every=0.01, sleep=a.sleep)
+    tr = sc.settle(max_time=a.max_time, record_every=0.01, sleep=a.sleep, contact_events=not a.no_events)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     ke = tr.kinetic_energy[-1].sum()
     top = tr.position[-1, :, 2].max()
     print(f"bin of {a.k} apples ({a.k * apple.n} spheres): insertion {t_ins:.1f} s; settling "
           f"{tr.time[-1]:.2f} s simulated in {wall:.0f} s wall ({cpu:.0f} CPU-s), "
           f"at rest: {bool(tr.params.get('at_rest', False))}, final kinetic energy {ke:.2e} J, "
-          f"highest centre {top:.3f} m, dt {tr.params['dt'] * 1e6:.1f} us, asleep {tr.params['asleep_end']}")
+          f"highest centre {top:.3f} m, dt {tr.params['dt'] * 1e6:.1f} us, asleep {tr.params['asleep_end']}, "
+          f"{tr.params['neighbour_builds']} list builds")
 
 
 if __name__ == "__main__":

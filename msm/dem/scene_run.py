@@ -344,36 +344,33 @@ def _empty_pairs(st, S):
 
 
 # the adaptive list skin (``st["skin_auto"]``, Scene.run's default skin): what a rebuild costs, in
-# listed pair-steps per sub-sphere (a pair out of contact costs ~50 ns a step in pass 2 and the gather
-# of pass 3, a rebuild ~1 us per sub-sphere: the 1000-apple bin), and the smallest fraction of the
+# listed pair-steps per sub-sphere (the 1000-apple bin: a rebuild ~7 ms for 5000 sub-spheres, a pair
+# out of contact ~50 ns a step in pass 2 and the gather of pass 3), and the smallest fraction of the
 # largest skin a list takes
-REBUILD_PAIR_STEPS = 20.0
+REBUILD_PAIR_STEPS = 30.0
 MIN_SKIN_FRACTION = 0.1
 
 
-def list_skin(st, pairs):
-    """The skin (m) of the lists about to be built, given the sphere ``pairs`` (n, 2) of the
-    largest, ``st["skin"]`` (the current ``sph_x``): that one, or with ``st["skin_auto"]`` the
-    skin ``s`` that balances the listed pairs out of contact (about ``n_free s / skin``) against
-    the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's points' speed,
-    ``|v| + reach |w|``): ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within
-    [MIN_SKIN_FRACTION, 1] x ``st["skin"]``.  Any skin gives the same results (a pair out of
-    reach adds nothing, and the lists are rebuilt before a sphere can move ``skin / 2``), only
-    the cost differs: a settled pile of five-sphere apples lists 21,000 sphere pairs at 7.5 mm,
-    6,100 at 1.5 mm, 3,300 touching; a sparse scene keeps the largest.  Moving surfaces keep the
-    fixed skin (a sleeping body near one wakes within the skin)."""
+def list_skin(st, gap2):
+    """The skin (m) of the lists about to be built: ``st["skin"]``, or with ``st["skin_auto"]``
+    the skin ``s`` that balances the listed pairs out of contact (about ``n_free s / skin``)
+    against the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's points'
+    speed, ``|v| + reach |w|``): ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within
+    [MIN_SKIN_FRACTION, 1] x ``st["skin"]``; ``gap2`` (n,): ``|x_i - x_j|^2 - (r_i + r_j)^2`` of
+    the pairs of the largest skin (n_free: those >= 0).  Any skin gives the same results (a
+    pair out of reach adds nothing, and the lists are rebuilt before a sphere can move
+    ``skin / 2``), only the cost differs: a settling pile of five-sphere apples lists 21,000
+    sphere pairs at 7.5 mm, 6,100 at 1.5 mm, 3,300 touching; a sparse scene keeps the largest.
+    Moving surfaces keep the fixed skin (a sleeping body near one wakes within the skin)."""
     skin = st["skin"]
-    if not st.get("skin_auto") or skin <= 0.0 or not len(pairs):
+    if not st.get("skin_auto") or skin <= 0.0 or not len(gap2):
         return skin
-    i, j = pairs[:, 0], pairs[:, 1]
-    x, r = st["sph_x"], st["sph_rad"]
-    d2 = np.sum((x[j] - x[i]) ** 2, axis=1)
-    n_free = int(np.count_nonzero(d2 >= (r[i] + r[j]) ** 2))
+    n_free = int(np.count_nonzero(gap2 >= 0.0))
     if n_free == 0:
         return skin
     w2 = np.sum((st["Lb"] * st["inv_inertia"]) ** 2, axis=1)  # |w|: the body frame's, the same length
     v = float(np.max(np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)))
-    S = x.shape[0]
+    S = st["sph_x"].shape[0]
     s = math.sqrt(2.0 * REBUILD_PAIR_STEPS * S * v * st["skin_dt"] * skin / n_free)
     return float(min(skin, max(MIN_SKIN_FRACTION * skin, s)))
 
@@ -398,13 +395,16 @@ def rebuild(st):
             sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
-    skin = st["list_skin"] = list_skin(st, pairs)
-    if skin < st["skin"] and len(pairs):  # the pairs of the smaller skin (those find_pairs gives with it)
-        i, j = pairs[:, 0], pairs[:, 1]
+    if st.get("skin_auto") and len(pairs):
         x, r = st["sph_x"], st["sph_rad"]
-        dx, dy, dz = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
-        cut = (r[i] + skin) + r[j]
-        pairs = np.ascontiguousarray(pairs[dx * dx + dy * dy + dz * dz < cut * cut])
+        xi, xj, ri, rj = x[pairs[:, 0]], x[pairs[:, 1]], r[pairs[:, 0]], r[pairs[:, 1]]
+        dx, dy, dz = xj[:, 0] - xi[:, 0], xj[:, 1] - xi[:, 1], xj[:, 2] - xi[:, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        skin = list_skin(st, d2 - (ri + rj) ** 2)
+        if skin < st["skin"]:  # the pairs of the smaller skin (those find_pairs gives with it)
+            cut = (ri + skin) + rj
+            pairs = np.ascontiguousarray(pairs[d2 < cut * cut])
+    st["list_skin"] = skin
     # the pairs that stay in the list keep their springs and their slots of the last step: what
     # a sleeping body's neighbour reads of them before pass 2 (``_partners_quiet``: is every body
     # it touches quiet?) and a pair of two sleepers keeps unevaluated.  (Zeroed slots let a body
