@@ -117,7 +117,7 @@ def main():
         print(f"{name}: median {statistics.median(x['cpu'] for x in xs):.2f} CPU-s, "
               f"{statistics.median(x['wall'] for x in xs):.2f} wall-s over {len(xs)} runs of {a.steps} steps; "
               f"load {min(x['load'] for x in xs):.1f}-{max(x['load'] for x in xs):.1f}; "
-              f"hashes {sorted(set(x['hash'] for x in xs))}")
+              f"hashes {sorted({x['hash'] for x in xs})}")
 
 
 if __name__ == "__main__":

@@ -614,7 +614,7 @@ class Scene:
             t = t_run0 = self.time
             stopped_at_rest = False
             # the steps between rest checks (until_rest): the stop does not depend on the rebuilds
-            check = max(1, int(round(REST_CHECK_TIME / dt))) if until_rest else 0
+            check = max(1, round(REST_CHECK_TIME / dt)) if until_rest else 0
             while done < n_total:
                 n = min(CHUNK_STEPS, n_total - done)
                 if check:
