@@ -11,6 +11,8 @@ plane) and ``msm.Scene`` both build their state here and run it through
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["engine_state", "rebuild", "start", "advance", "first_frame", "rec_buffers"]
@@ -341,6 +343,38 @@ def _empty_pairs(st, S):
     st["pair_q"] = np.zeros((0, N_Q))
 
 
+# the adaptive list skin (``st["skin_auto"]``, Scene.run's default skin): what a rebuild costs, in
+# listed pair-steps per sub-sphere (the 1000-apple bin: a rebuild ~7 ms for 5000 sub-spheres, a pair
+# out of contact ~50 ns a step in pass 2 and the gather of pass 3), and the smallest fraction of the
+# largest skin a list takes
+REBUILD_PAIR_STEPS = 30.0
+MIN_SKIN_FRACTION = 0.1
+
+
+def list_skin(st, gap2):
+    """The skin (m) of the lists about to be built: ``st["skin"]``, or with ``st["skin_auto"]``
+    the skin ``s`` that balances the listed pairs out of contact (about ``n_free s / skin``)
+    against the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's points'
+    speed, ``|v| + reach |w|``): ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within
+    [MIN_SKIN_FRACTION, 1] x ``st["skin"]``; ``gap2`` (n,): ``|x_i - x_j|^2 - (r_i + r_j)^2`` of
+    the pairs of the largest skin (n_free: those >= 0).  Any skin gives the same results (a
+    pair out of reach adds nothing, and the lists are rebuilt before a sphere can move
+    ``skin / 2``), only the cost differs: a settling pile of five-sphere apples lists 21,000
+    sphere pairs at 7.5 mm, 6,100 at 1.5 mm, 3,300 touching; a sparse scene keeps the largest.
+    Moving surfaces keep the fixed skin (a sleeping body near one wakes within the skin)."""
+    skin = st["skin"]
+    if not st.get("skin_auto") or skin <= 0.0 or not len(gap2):
+        return skin
+    n_free = int(np.count_nonzero(gap2 >= 0.0))
+    if n_free == 0:
+        return skin
+    w2 = np.sum((st["Lb"] * st["inv_inertia"]) ** 2, axis=1)  # |w|: the body frame's, the same length
+    v = float(np.max(np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)))
+    S = st["sph_x"].shape[0]
+    s = math.sqrt(2.0 * REBUILD_PAIR_STEPS * S * v * st["skin_dt"] * skin / n_free)
+    return float(min(skin, max(MIN_SKIN_FRACTION * skin, s)))
+
+
 def rebuild(st):
     """Verlet lists for the current positions: sphere pairs (history merged), mesh candidates."""
     from . import engine as E
@@ -361,25 +395,42 @@ def rebuild(st):
             sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
-    # the springs of pairs that stay in the list keep their history
-    new_shear = np.zeros((len(pairs), st["pair_shear"].shape[1]))
+    if st.get("skin_auto") and len(pairs):
+        x, r = st["sph_x"], st["sph_rad"]
+        xi, xj, ri, rj = x[pairs[:, 0]], x[pairs[:, 1]], r[pairs[:, 0]], r[pairs[:, 1]]
+        dx, dy, dz = xj[:, 0] - xi[:, 0], xj[:, 1] - xi[:, 1], xj[:, 2] - xi[:, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        skin = list_skin(st, d2 - (ri + rj) ** 2)
+        if skin < st["skin"]:  # the pairs of the smaller skin (those find_pairs gives with it)
+            cut = (ri + skin) + rj
+            pairs = np.ascontiguousarray(pairs[d2 < cut * cut])
+    st["list_skin"] = skin
+    # the pairs that stay in the list keep their springs and their slots of the last step: what
+    # a sleeping body's neighbour reads of them before pass 2 (``_partners_quiet``: is every body
+    # it touches quiet?) and a pair of two sleepers keeps unevaluated.  (Zeroed slots let a body
+    # fall asleep at the first step after a rebuild beside a body still moving, so the run
+    # depended on when the lists were rebuilt, i.e. on the skin; without sleep nothing reads a
+    # slot before pass 2 rewrites it.)
+    npairs = len(pairs)
+    new = {k: np.zeros((npairs,) + st[k].shape[1:]) for k in ("pair_shear", "pair_f", "pair_mi", "pair_mj", "pair_q")}
     old = st["pairs"]
-    if len(old) and len(pairs):
+    if len(old) and npairs:
         ko = old[:, 0].astype(np.int64) * S + old[:, 1]
         kn = pairs[:, 0].astype(np.int64) * S + pairs[:, 1]
         at = np.minimum(np.searchsorted(ko, kn), len(ko) - 1)
         hit = ko[at] == kn
-        new_shear[hit] = st["pair_shear"][at[hit]]
+        for k, a in new.items():
+            if st[k].shape[0] == len(old):
+                a[hit] = st[k][at[hit]]
     st["pairs"] = np.ascontiguousarray(pairs)
-    st["pair_shear"] = new_shear
-    npairs = len(pairs)
+    st.update(new)
     st["pcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=S))]).astype(np.int64)
-    order = np.argsort(pairs[:, 1], kind="stable")
+    # the rows by j, stably (np.argsort(pairs[:, 1], kind="stable"), a fifth of its time: one sort of
+    # the keys j << 32 | row, all distinct)
+    order = (pairs[:, 1].astype(np.int64) << 32) | np.arange(npairs, dtype=np.int64)
+    order.sort()
     st["jcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 1], minlength=S))]).astype(np.int64)
-    st["jlist"] = order.astype(np.int64)
-    for k in ("pair_f", "pair_mi", "pair_mj"):
-        st[k] = np.zeros((npairs, 3))
-    st["pair_q"] = np.zeros((npairs, E.N_Q))
+    st["jlist"] = order & 0xFFFFFFFF
     pair_body = np.zeros(B, np.int8)
     if npairs:
         pair_body[st["sph_body"][pairs.reshape(-1)]] = 1
@@ -393,12 +444,28 @@ def rebuild(st):
             xm = _mesh_frame(st, xm)
             st["msh_build"] = st["msh_pose"].copy()
             st["msh_reach"] = float(np.max(np.linalg.norm(st["sph_x"] - st["msh_pose"][9:12], axis=1))) + skin
+        rad, sub = st["sph_rad"], None
+        if not st.get("msh_moving"):
+            # the bodies first: a sphere within r + skin of a triangle lies in a body whose centre is
+            # within reach + skin of it (reach >= |offset| + r); only their spheres are looked up (a
+            # bin of 1000 apples: a fifth of them; 4.7 -> ~1 ms a rebuild, the same candidates)
+            bc = np.zeros(B + 1, np.int64)
+            mesh_candidates_kernel(st["pos"], st["reach"] * (1.0 + 1e-9) + 1e-12, skin, st["mesh"], bc,
+                                   np.empty(0, np.int64))  # (counts only: nothing fits)
+            sub = np.flatnonzero((bc[1:] != 0)[st["sph_body"]])
+            xm, rad = np.ascontiguousarray(xm[sub]), np.ascontiguousarray(rad[sub])
+            cs = np.zeros(len(sub) + 1, np.int64)
         while True:
             tris = np.empty(cap, np.int64)
-            n = int(mesh_candidates_kernel(xm, st["sph_rad"], skin, st["mesh"], cc, tris))
+            n = int(mesh_candidates_kernel(xm, rad, skin, st["mesh"], cc if sub is None else cs, tris))
             if n <= cap:
                 break
             cap = int(1.25 * n) + 16
+        if sub is not None:  # the CSR of every sphere
+            per = np.zeros(S, np.int64)
+            per[sub] = np.diff(cs)
+            cc[0] = 0
+            np.cumsum(per, out=cc[1:])
         st["cand_tris"] = tris[:n]
         per = np.diff(cc)
         near[st["sph_body"][per > 0]] = 1
@@ -410,7 +477,8 @@ def rebuild(st):
         from .events import ensure_slots
 
         bb = st["sph_body"][pairs.astype(np.int64)]
-        key = np.unique(bb[:, 0] * B + bb[:, 1])  # the body pairs in contact range (1-D: 40x np.unique(axis=0))
+        key = np.sort(bb[:, 0] * B + bb[:, 1])  # the body pairs in contact range (np.unique: 6x the time)
+        key = key[np.r_[True, key[1:] != key[:-1]]]
         n_part = np.bincount(key // B, minlength=B) + np.bincount(key % B, minlength=B)
         n_open = (st["ev"][0][:, :, 0] >= 0).sum(axis=1)
         ensure_slots(st, int((n_part + n_open).max()) + st["pl_point"].shape[0] + 4)
@@ -521,7 +589,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
         else:
             times, st["pl_tab"] = _motion_samples(st, n, step0, dt, t_origin)
             n = len(times)
-    skin = st["skin"]
+    skin = st.get("list_skin", st["skin"])  # the skin the lists were built with
     if st.get("msh_moving"):
         # the lists stay valid while a sphere moves less than skin / 2 relative to the mesh: the
         # bodies get what the mesh's own drift since the build leaves (a shorter chunk, or a
