@@ -26,7 +26,12 @@ STATE_KEYS = ("pos", "quat", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_in
               "bout", "bstat", "imp_state", "impacts", "n_impacts", "diss_total", "pe_ref",
               "curv_idx", "curv", "curv_k", "curv_state", "ev")
 REC_KEYS = ("time", "pos", "quat", "vel", "w", "fn", "ft", "def", "ke", "el", "pe", "diss", "sf", "sp")
-IMPACT_CAPACITY = 256
+# impact rows per body (the table grows when a body needs more).  257, not 256: a body's open
+# impact row is read and written every step of its contact, and with 256 rows of 16 doubles the
+# bodies' rows lay 2^15 bytes apart, so in numpy's huge pages (2 MiB: the low 21 address bits are
+# the physical ones) every body's row fell in the same 2 of the L2's 1024 sets and 128 of the L3's
+# 32768: at 10,000 clumps each contact step missed to memory (issue 17; README, the scene section)
+IMPACT_CAPACITY = 257
 
 
 def rotations(quat, Rm):
