@@ -1404,10 +1404,13 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                     cx, cy, cz = sph_x[s, 0], sph_x[s, 1], sph_x[s, 2]
                     dx, dy, dz = sph_d[s, 0], sph_d[s, 1], sph_d[s, 2]
                     rad = sph_rad[s]
-                    if ci < 0 and not has_mesh and pcount[s] == pcount[s + 1] and jcount[s] == jcount[s + 1]:
+                    if ci < 0 and not has_mesh and (pair_body[b] == 0 or (pcount[s] == pcount[s + 1]
+                                                             and jcount[s] == jcount[s + 1])):
                         # a sphere without pairs or mesh clear of every plane it may reach (most of a
                         # body's by a plane): what the full treatment below does to it (histories
-                        # cleared, no force), without it (the same gaps, tested the same way)
+                        # cleared, no force), without it (the same gaps, tested the same way).  A body
+                        # without pairs (``pair_body``, from the same list) reads none of its spheres'
+                        # pair counts: 160 bytes a step of a 10-sphere clump (issue 17, the lattice)
                         clear = True
                         for p in range(P):
                             if (reach_pl >> p) & 1 != 0:
