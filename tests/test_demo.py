@@ -260,6 +260,7 @@ def test_samples_ship_as_package_data():
     cfg = tomllib.loads((Path(msm.__file__).parents[1] / "pyproject.toml").read_text())
     patterns = cfg["tool"]["setuptools"]["package-data"]["msm"]
     base = Path(msm.__file__).parent
-    files_ = [p.relative_to(base).as_posix() for p in (base / "samples").rglob("*") if p.is_file()]
+    files_ = [p.relative_to(base).as_posix() for p in (base / "samples").rglob("*")
+              if p.is_file() and "__pycache__" not in p.parts]  # (the accuracy map's parsed copy: a cache)
     assert files_ and all(any(fnmatch.fnmatch(f, pat) and f.count("/") == pat.count("/")
                               for pat in patterns) for f in files_), files_

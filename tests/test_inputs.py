@@ -354,6 +354,7 @@ def test_single_thread_blas_goes_through_threadpoolctl(monkeypatch):
             return contextlib.nullcontext()
 
     monkeypatch.setattr(threadpoolctl, "ThreadpoolController", Controller)
+    monkeypatch.setattr(methods, "_BLAS", {})  # the controller it keeps between calls: made anew
     with methods.single_thread_blas():
         pass
     assert calls == [{"limits": 1, "user_api": "blas"}]
