@@ -112,11 +112,11 @@ from .layout import (BLOWUP_NAN, BLOWUP_OVERLAP, EVENT_FULL, I_D0, I_D1, I_EIN, 
                      I_PEAKFT, I_PX, I_PY, I_PZ, I_TEND, I_TSTART, I_VIN, I_VIN_COM, I_VOUT, I_VOUT_COM,
                      IMPACT_OVERFLOW, N_EVS, N_HIST, N_OUT, N_Q, O_D, O_DDEEP, O_DISS, O_EL,
                      O_FN, O_FRAC, O_FTX, O_FTY, O_FTZ, O_RDIS, O_RWS, O_TOUCH, OK, P_ESTAR, P_GSTAR, P_KKA,
-                     P_KLIN, P_MU, P_MUR, P_PY, P_SHARE, P_ZETA, PK_BODY, PK_MESH, PK_PLANE, Q_D, Q_DD,
+                     P_KLIN, P_MU, P_PY, P_SHARE, P_ZETA, PK_BODY, PK_MESH, PK_PLANE, Q_D, Q_DD,
                      Q_DSI, Q_DSJ, Q_ELI, Q_ELJ, Q_FN, Q_FTX, Q_FTY, Q_FTZ, REBUILD, S_D, S_DD, S_EMECH,
                      S_FN, S_FN2, S_FREE, S_INDEX, S_OPEN, S_REL, S_VN_COM, S_VROT)
-from .surface_contact import (_accumulate, _field_velocity, _merged_planes, _mesh_sphere, _resistance_power,
-                              _surface_contact)
+from .surface_contact import (_accumulate, _add_contact, _field_velocity, _merged_planes, _mesh_sphere, _resistance,
+                              _resistance_power, _surface_contact)
 
 get_thread_id, prange = numba_names(globals(), "get_thread_id", "prange")  # numba's, bound lazily
 
@@ -895,18 +895,12 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                         shear_pl[s, p, 3] = hd
                         share = params[mi, mj, P_SHARE]
                         _accumulate(bout, b, fn, ftx, fty, ftz, d, rad, share * el, share * diss, ddc)
-                        fsx += fn * nx + ftx
-                        fsy += fn * ny + fty
-                        fsz += fn * nz + ftz
-                        msx += ry * ftz - rz * fty
-                        msy += rz * ftx - rx * ftz
-                        msz += rx * fty - ry * ftx
+                        fsx, fsy, fsz, msx, msy, msz = _add_contact(fsx, fsy, fsz, msx, msy, msz, fn, nx, ny, nz,
+                                                                    ftx, fty, ftz, rx, ry, rz)
                         r0 = bout[b, O_RDIS]
                         if fn > 0.0:
-                            qx, qy, qz = rolling_torque(
-                                params[mi, mj, P_MUR] * fn * rad,
-                                0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * d),
-                                wpred[b, 0] - wsx, wpred[b, 1] - wsy, wpred[b, 2] - wsz, nx, ny, nz)
+                            qx, qy, qz = _resistance(params, mi, mj, fn, rad, d, wpred[b, 0] - wsx,
+                                                     wpred[b, 1] - wsy, wpred[b, 2] - wsz, nx, ny, nz)
                             _resistance_power(bout, b, share, qx, qy, qz, wpred[b, 0], wpred[b, 1], wpred[b, 2],
                                               wsx, wsy, wsz)
                             rtx += qx
@@ -1408,17 +1402,11 @@ def initial_forces(law, pos, vel, Lb, mass, inertia, inv_mass, inv_inertia, body
                 shear_pl[s, p, 0] = sx
                 shear_pl[s, p, 1] = sy
                 shear_pl[s, p, 2] = sz
-                fsx += fn * nx + ftx
-                fsy += fn * ny + fty
-                fsz += fn * nz + ftz
-                msx += ry * ftz - rz * fty
-                msy += rz * ftx - rx * ftz
-                msz += rx * fty - ry * ftx
+                fsx, fsy, fsz, msx, msy, msz = _add_contact(fsx, fsy, fsz, msx, msy, msz, fn, nx, ny, nz, ftx, fty,
+                                                            ftz, rx, ry, rz)
                 if fn > 0.0:
-                    qx, qy, qz = rolling_torque(
-                        params[mi, pl_mat[p], P_MUR] * fn * rad,
-                        0.1875 * math.pi * params[mi, pl_mat[p], P_MU] * fn * math.sqrt(rad * d),
-                        wpred[b, 0], wpred[b, 1], wpred[b, 2], nx, ny, nz)
+                    qx, qy, qz = _resistance(params, mi, pl_mat[p], fn, rad, d, wpred[b, 0], wpred[b, 1], wpred[b, 2],
+                                             nx, ny, nz)
                     rtx += qx
                     rty += qy
                     rtz += qz

@@ -17,6 +17,23 @@ from .meshsurface import sphere_contacts_scratch
 
 
 @njit(inline="always")
+def _add_contact(fx, fy, fz, mx, my, mz, fn, nx, ny, nz, ftx, fty, ftz, rx, ry, rz):
+    """A sub-sphere's force and moment sums with one more surface contact: the force
+    ``fn n + ft``, the moment ``r x ft`` about the sphere's centre (``r`` centre -> contact point)."""
+    return (fx + (fn * nx + ftx), fy + (fn * ny + fty), fz + (fn * nz + ftz),
+            mx + (ry * ftz - rz * fty), my + (rz * ftx - rx * ftz), mz + (rx * fty - ry * ftx))
+
+
+@njit(inline="always")
+def _resistance(params, mi, mj, fn, rad, d, wx, wy, wz, nx, ny, nz):
+    """The rolling and twisting resistance of one surface contact (:func:`rolling_torque`) with the
+    material pair's coefficients: rolling ``mu_r fn R``, twisting ``(3 pi / 16) mu fn a``,
+    ``a = sqrt(R d)``; ``w`` the spin relative to the surface."""
+    return rolling_torque(params[mi, mj, P_MUR] * fn * rad,
+                          0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * d), wx, wy, wz, nx, ny, nz)
+
+
+@njit(inline="always")
 def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rm, inv_mass,
                      inv_inertia, rad, params, mi, mj, sx, sy, sz, hd, dt, svx, svy, svz):
     """One sphere-surface contact (normal ``n`` from the surface to the centre).
@@ -186,9 +203,8 @@ def _merged_plane(law, b, p, dt, pos, vpred, wpred, Rm, inv_mass, inv_inertia, s
     _accumulate(bout, b, fn, ftx, fty, ftz, dmax, rad, share * el, share * diss, dd)
     qx = qy = qz = 0.0
     if fn > 0.0:
-        qx, qy, qz = rolling_torque(params[mi, mj, P_MUR] * fn * rad,
-                                    0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * dmax),
-                                    wpred[b, 0] - wsx, wpred[b, 1] - wsy, wpred[b, 2] - wsz, nx, ny, nz)
+        qx, qy, qz = _resistance(params, mi, mj, fn, rad, dmax, wpred[b, 0] - wsx, wpred[b, 1] - wsy,
+                                 wpred[b, 2] - wsz, nx, ny, nz)
         _resistance_power(bout, b, share, qx, qy, qz, wpred[b, 0], wpred[b, 1], wpred[b, 2], wsx, wsy, wsz)
     return (sdeep, fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ax, ay, az, px, py, pz, qx, qy, qz,
             fn, dmax, dd, rad)
@@ -328,16 +344,10 @@ def _mesh_sphere(law, b, s, cx, cy, cz, dx, dy, dz, sph_x, sph_rad, vel, w, Rm, 
         scr_sh[c, 3] = hd
         share = params[mi, mj, P_SHARE]
         _accumulate(bout, b, fn, ftx, fty, ftz, scr_d[c], rad, share * el, share * diss, dd)
-        fx += fn * nx + ftx
-        fy += fn * ny + fty
-        fz += fn * nz + ftz
-        mx += ry * ftz - rz * fty
-        my += rz * ftx - rx * ftz
-        mz += rx * fty - ry * ftx
+        fx, fy, fz, mx, my, mz = _add_contact(fx, fy, fz, mx, my, mz, fn, nx, ny, nz, ftx, fty, ftz, rx, ry, rz)
         if fn > 0.0:
-            qx, qy, qz = rolling_torque(params[mi, mj, P_MUR] * fn * rad,
-                                        0.1875 * math.pi * params[mi, mj, P_MU] * fn * math.sqrt(rad * scr_d[c]),
-                                        w[b, 0] - wsx, w[b, 1] - wsy, w[b, 2] - wsz, nx, ny, nz)
+            qx, qy, qz = _resistance(params, mi, mj, fn, rad, scr_d[c], w[b, 0] - wsx, w[b, 1] - wsy,
+                                     w[b, 2] - wsz, nx, ny, nz)
             _resistance_power(bout, b, share, qx, qy, qz, w[b, 0], w[b, 1], w[b, 2], wsx, wsy, wsz)
             rrx += qx
             rry += qy
