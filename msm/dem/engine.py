@@ -115,8 +115,8 @@ from .layout import (BLOWUP_NAN, BLOWUP_OVERLAP, EVENT_FULL, I_D0, I_D1, I_EIN, 
                      P_KLIN, P_MU, P_PY, P_SHARE, P_ZETA, PK_BODY, PK_MESH, PK_PLANE, Q_D, Q_DD,
                      Q_DSI, Q_DSJ, Q_ELI, Q_ELJ, Q_FN, Q_FTX, Q_FTY, Q_FTZ, REBUILD, S_D, S_DD, S_EMECH,
                      S_FN, S_FN2, S_FREE, S_INDEX, S_OPEN, S_REL, S_VN_COM, S_VROT)
-from .surface_contact import (_accumulate, _add_contact, _field_velocity, _merged_planes, _mesh_sphere, _resistance,
-                              _resistance_power, _surface_contact)
+from .surface_contact import (_accumulate, _add_contact, _field_velocity, _inverse_mass, _merged_planes,
+                              _mesh_sphere, _resistance, _resistance_power, _surface_contact)
 
 get_thread_id, prange = numba_names(globals(), "get_thread_id", "prange")  # numba's, bound lazily
 
@@ -205,14 +205,7 @@ def pair_forces(k, law, dt, pairs, sph_body, body_mat, sph_x, sph_rad, pos, vel,
             b, ax, ay, az = bi, aix, aiy, aiz
         else:
             b, ax, ay, az = bj, ajx, ajy, ajz
-        ux = ay * nz - az * ny
-        uy = az * nx - ax * nz
-        uz = ax * ny - ay * nx
-        ubx = Rm[b, 0, 0] * ux + Rm[b, 1, 0] * uy + Rm[b, 2, 0] * uz
-        uby = Rm[b, 0, 1] * ux + Rm[b, 1, 1] * uy + Rm[b, 2, 1] * uz
-        ubz = Rm[b, 0, 2] * ux + Rm[b, 1, 2] * uy + Rm[b, 2, 2] * uz
-        inv += (inv_mass[b] + ubx * ubx * inv_inertia[b, 0] + uby * uby * inv_inertia[b, 1]
-                + ubz * ubz * inv_inertia[b, 2])
+        inv += _inverse_mass(b, ax, ay, az, nx, ny, nz, Rm, inv_mass, inv_inertia)
     meff = 1.0 / inv
     mi = body_mat[bi]
     mj = body_mat[bj]

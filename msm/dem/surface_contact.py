@@ -34,6 +34,21 @@ def _resistance(params, mi, mj, fn, rad, d, wx, wy, wz, nx, ny, nz):
 
 
 @njit(inline="always")
+def _inverse_mass(b, ax, ay, az, nx, ny, nz, Rm, inv_mass, inv_inertia):
+    """Body ``b``'s share of a contact's inverse effective mass along ``n``:
+    ``1/m + (a x n) . I^-1 (a x n)``, ``a`` from its centre of mass to the contact point (world;
+    ``I`` principal, body frame)."""
+    ux = ay * nz - az * ny
+    uy = az * nx - ax * nz
+    uz = ax * ny - ay * nx
+    ubx = Rm[b, 0, 0] * ux + Rm[b, 1, 0] * uy + Rm[b, 2, 0] * uz
+    uby = Rm[b, 0, 1] * ux + Rm[b, 1, 1] * uy + Rm[b, 2, 1] * uz
+    ubz = Rm[b, 0, 2] * ux + Rm[b, 1, 2] * uy + Rm[b, 2, 2] * uz
+    return (inv_mass[b] + ubx * ubx * inv_inertia[b, 0] + uby * uby * inv_inertia[b, 1]
+            + ubz * ubz * inv_inertia[b, 2])
+
+
+@njit(inline="always")
 def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, Rm, inv_mass,
                      inv_inertia, rad, params, mi, mj, sx, sy, sz, hd, dt, svx, svy, svz):
     """One sphere-surface contact (normal ``n`` from the surface to the centre).
@@ -50,14 +65,7 @@ def _surface_contact(law, b, s, d, nx, ny, nz, rx, ry, rz, dx, dy, dz, vel, w, R
     vz = vel[b, 2] + w[b, 0] * ay - w[b, 1] * ax - svz
     vn = vx * nx + vy * ny + vz * nz
     dd = -vn
-    ux = ay * nz - az * ny
-    uy = az * nx - ax * nz
-    uz = ax * ny - ay * nx
-    ubx = Rm[b, 0, 0] * ux + Rm[b, 1, 0] * uy + Rm[b, 2, 0] * uz
-    uby = Rm[b, 0, 1] * ux + Rm[b, 1, 1] * uy + Rm[b, 2, 1] * uz
-    ubz = Rm[b, 0, 2] * ux + Rm[b, 1, 2] * uy + Rm[b, 2, 2] * uz
-    meff = 1.0 / (inv_mass[b] + ubx * ubx * inv_inertia[b, 0] + uby * uby * inv_inertia[b, 1]
-                  + ubz * ubz * inv_inertia[b, 2])
+    meff = 1.0 / _inverse_mass(b, ax, ay, az, nx, ny, nz, Rm, inv_mass, inv_inertia)
     zeta = params[mi, mj, P_ZETA]
     klin = params[mi, mj, P_KLIN]
     fn, fe, _, en, wp, hd = normal_force(law, d, dd, rad, meff, params[mi, mj, P_ESTAR], zeta, klin,
