@@ -16,25 +16,12 @@ window of steps ``K0 .. K0 + K`` of the drop (a client request from a two-line C
 runs as one ``Scene.run`` (its list build, its kernel chunks, its recording of 5 frames).
 """
 import argparse
-import ctypes
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
+from callgrind_vibration import shim  # the client-request shim (tools/ is the script's folder)
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-HERE = Path(tempfile.gettempdir())
-
-
-def shim():
-    so = HERE / "msm_cgctl.so"
-    if not so.exists():
-        c = HERE / "msm_cgctl.c"
-        c.write_text("#include <valgrind/callgrind.h>\n"
-                     "void cg_on(void) { CALLGRIND_ZERO_STATS; CALLGRIND_START_INSTRUMENTATION; }\n"
-                     "void cg_off(void) { CALLGRIND_STOP_INSTRUMENTATION; CALLGRIND_DUMP_STATS; }\n")
-        subprocess.run(["gcc", "-O1", "-shared", "-fPIC", "-o", str(so), str(c)], check=True)
-    return ctypes.CDLL(str(so))
 
 
 def main():
