@@ -253,6 +253,14 @@ BOX_MARGIN = 1e-9  # m: a body whose bounding box clears a plane by less still c
 
 
 @njit(inline="always")
+def _add_sphere(fx, fy, fz, tx, ty, tz, fsx, fsy, fsz, msx, msy, msz, dx, dy, dz):
+    """The body's sums with one more sub-sphere: f_p += f_ps, M_p += d_ps x f_ps + M_t,ps (``d``
+    from the centre of mass to the sphere's centre, world)."""
+    return (fx + fsx, fy + fsy, fz + fsz, tx + (dy * fsz - dz * fsy + msx), ty + (dz * fsx - dx * fsz + msy),
+            tz + (dx * fsy - dy * fsx + msz))
+
+
+@njit(inline="always")
 def _mech_energy(b, vel, Lb, mass, inertia, gravity, pos, pe_ref):
     """Kinetic plus potential energy of body ``b`` (J; potential -m g . (x - x_ref))."""
     return (kinetic_energy(b, vel, Lb, mass, inertia)
@@ -1024,12 +1032,8 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                         sph_force[s, 0] = fsx
                         sph_force[s, 1] = fsy
                         sph_force[s, 2] = fsz
-                        fx += fsx
-                        fy += fsy
-                        fz += fsz
-                        tx += dy * fsz - dz * fsy + msx
-                        ty += dz * fsx - dx * fsz + msy
-                        tz += dx * fsy - dy * fsx + msz
+                        fx, fy, fz, tx, ty, tz = _add_sphere(fx, fy, fz, tx, ty, tz, fsx, fsy, fsz, msx, msy, msz,
+                                                             dx, dy, dz)
                     else:  # no force, nothing to add: the sums start at +0 and never turn -0, and
                         # adding +0 (what a zero force and moment add) changes no other number
                         sph_force[s, 0] = 0.0
@@ -1412,12 +1416,7 @@ def initial_forces(law, pos, vel, Lb, mass, inertia, inv_mass, inv_inertia, body
                 fsx -= pf[k, 0]
                 fsy -= pf[k, 1]
                 fsz -= pf[k, 2]
-            fx += fsx
-            fy += fsy
-            fz += fsz
-            tx += dy * fsz - dz * fsy + msx
-            ty += dz * fsx - dx * fsz + msy
-            tz += dx * fsy - dy * fsx + msz
+            fx, fy, fz, tx, ty, tz = _add_sphere(fx, fy, fz, tx, ty, tz, fsx, fsy, fsz, msx, msy, msz, dx, dy, dz)
         if ci >= 0:
             fx, fy, fz, tx, ty, tz, rtx, rty, rtz = _merged_planes(
                 law, b, 0.0, pos, vpred, wpred, Rm, inv_mass, inv_inertia, sph_first, sph_d, sph_x, sph_rad,
