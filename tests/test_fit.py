@@ -11,6 +11,7 @@ import msm
 from msm.fitting import shapes
 from msm.fitting import _kernels as K
 from msm._jit import njit as _njit
+from msm.massprops import half_chord as _half_chord
 from msm.fitting.solid import Solid
 from msm.fitting import metrics as M
 from msm.shape import Shape
@@ -390,6 +391,139 @@ def _unique_every_ball(start, z, x0, y0, h, nx, ny, c, r):
                     ui[ids] += inside
     area = h * h
     return vu * area, vi * area, uu * area, ui * area
+
+
+@_njit
+def _unique_sorted_per_column(start, z, x0, y0, h, nx, ny, centers, radii):
+    """column_unique before it carried the ends' orders from column to column: each column's ends
+    sorted afresh (insertion sorts of the lower and upper ends apart, merged), the balls over a row by
+    centre height."""
+    n = radii.shape[0]
+    ez = np.empty(2 * max(n, 1))
+    eo = np.empty(2 * max(n, 1), np.int64)  # owner + 1 for a lower end, -(owner + 1) for an upper end
+    uu = np.zeros(n)
+    ui = np.zeros(n)
+    vs = K._inside_length(start, z)
+    vu = 0.0
+    vi = 0.0
+    # the balls whose footprint box, one column wider on each side (so that no rounding of the box
+    # drops a ball the chord test would keep), holds the row, by centre height; per column those
+    # whose box holds it: the same chords as testing every ball.  Their lower and upper ends are
+    # sorted apart (by insertion: nearly in order already, the balls going up) and merged.  Ends at
+    # the same height may come in another order than one insertion sort of all ends gave, which
+    # changes nothing: only the gaps of positive length between ends count, each with the cover
+    # count and id sum of all the ends below it (N = 100: 5x faster)
+    boxes, _ = K._footprints(x0, y0, h, nx, ny, centers, radii)
+    row = np.empty(max(n, 1), np.int64)
+    rowz = np.empty(max(n, 1))
+    lz = np.empty(max(n, 1))
+    lo_ = np.empty(max(n, 1), np.int64)
+    uz = np.empty(max(n, 1))
+    uo = np.empty(max(n, 1), np.int64)
+    for i in range(nx):
+        px = x0 + i * h
+        nr = 0
+        for s in range(n):
+            if boxes[0, s] - 1 <= i <= boxes[1, s] + 1:
+                row[nr] = s
+                rowz[nr] = centers[s, 2]
+                nr += 1
+        order = np.argsort(rowz[:nr])
+        for j in range(ny):
+            py = y0 + j * h
+            c = i * ny + j
+            a0 = start[c]
+            npair = (start[c + 1] - a0) // 2
+            ml = 0
+            mu = 0
+            for t in range(nr):
+                s = row[order[t]]
+                if j < boxes[2, s] - 1 or j > boxes[3, s] + 1:
+                    continue
+                half = _half_chord(px, py, centers, radii, s)
+                if half > 0.0:
+                    zz = centers[s, 2] - half
+                    k = ml
+                    while k > 0 and lz[k - 1] > zz:
+                        lz[k] = lz[k - 1]
+                        lo_[k] = lo_[k - 1]
+                        k -= 1
+                    lz[k] = zz
+                    lo_[k] = s + 1
+                    ml += 1
+                    zz = centers[s, 2] + half
+                    k = mu
+                    while k > 0 and uz[k - 1] > zz:
+                        uz[k] = uz[k - 1]
+                        uo[k] = uo[k - 1]
+                        k -= 1
+                    uz[k] = zz
+                    uo[k] = -(s + 1)
+                    mu += 1
+            m = ml + mu
+            a = 0
+            b = 0
+            for q in range(m):
+                if b >= mu or (a < ml and lz[a] <= uz[b]):
+                    ez[q] = lz[a]
+                    eo[q] = lo_[a]
+                    a += 1
+                else:
+                    ez[q] = uz[b]
+                    eo[q] = uo[b]
+                    b += 1
+            count = 0
+            ids = 0
+            for q in range(m - 1):
+                if eo[q] > 0:
+                    count += 1
+                    ids += eo[q] - 1
+                else:
+                    count -= 1
+                    ids -= -eo[q] - 1
+                if count == 0:
+                    continue
+                za = ez[q]
+                zb = ez[q + 1]
+                if zb <= za:
+                    continue
+                inside = 0.0
+                for p in range(npair):
+                    inside += K._overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+                vu += zb - za
+                vi += inside
+                if count == 1:
+                    uu[ids] += zb - za
+                    ui[ids] += inside
+    area = h * h
+    return vs * area, vu * area, vi * area, uu * area, ui * area
+
+
+def test_one_pass_contributions_are_those_of_the_per_column_sorts_bit_for_bit():
+    """column_unique carries each row's end orders from column to column: the volumes of sorting every
+    column's ends afresh, bit for bit, on fit-like layouts (100 balls, coincident, buried and touching
+    ones, equal heights, one off the grid)."""
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.dimpled_apple(subdivisions=3))
+    cg = ColumnGrid(solid, columns=60)
+    args = (cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny)
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 12, 100):
+        c = rng.normal(size=(n, 3)) * 0.012
+        r = rng.uniform(0.002, 0.015, n)
+        if n > 2:
+            c[1], r[1] = c[0], r[0]  # coincident
+            c[2], r[2] = c[0], 0.5 * r[0]  # parked inside another
+            c[-1, 2] = c[-2, 2]  # the same height
+            c[-1, 0] += 0.5  # off the grid
+        if n == 100:
+            c[3] = c[4] + np.array([r[3] + r[4], 0.0, 0.0])  # touching
+            c[5:9, :2] = np.round(c[5:9, :2] / cg.h) * cg.h  # centres on column lines
+        got = K.column_unique(*args, c, r)
+        want = _unique_sorted_per_column(*args, c, r)
+        assert got[:3] == want[:3]
+        assert np.array_equal(got[3], want[3]) and np.array_equal(got[4], want[4])
 
 
 def test_one_pass_contributions_are_those_of_every_ball_in_one_sort_bit_for_bit():

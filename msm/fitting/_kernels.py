@@ -20,7 +20,7 @@ import numpy as np
 
 from .._jit import njit
 from ..dem.meshsurface import _tri_d2  # Ericson's point-triangle distance, one implementation
-from ..massprops import half_chord, merge_chord  # one merge of the balls on a column, shared
+from ..massprops import merge_chord  # one merge of the balls on a column, shared
 
 
 @njit
@@ -842,107 +842,168 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     with a cover count; where the count is one, the sum of the covering ids
     is the sole ball's id).
 
+    Row by row, the balls whose disc reaches the row (``q0 = r^2 - dx^2 > 0``)
+    are active over the columns their row chord's box holds (one column of
+    margin each side), entering and leaving as ``j`` goes up.  The active
+    balls' lower and upper chord ends are kept in two orders carried from
+    column to column: the next column's ends are nearly in the same order,
+    so the insertion sort that restores it moves few of them (the previous
+    kernel sorted each column's ends afresh, most of its time).  A ball's
+    chord ``sqrt(q0 - dy^2)`` is :func:`~msm.massprops.half_chord`'s, bit for
+    bit; those that miss the column (``half = 0``) stay in the orders but
+    are left out of the sweep.  Only the gaps of positive length between
+    ends count, each with the cover count and id sum of all the ends below
+    it, so the order of ends at the same height changes nothing; the sweep
+    adds its gaps in the same order as before (column by column, upwards),
+    the zero gaps as ``+ 0.0`` (no change to a sum of non-negative lengths):
+    the volumes are the previous kernel's bit for bit (N = 100 parking
+    layouts: 13 -> 7 ms a call).
+
     Returns
     -------
     vs, vu, vi : float;  uu, ui : (n,) float (unit^3)
     """
     n = radii.shape[0]
-    ez = np.empty(2 * max(n, 1))
-    eo = np.empty(2 * max(n, 1), np.int64)  # owner + 1 for a lower end, -(owner + 1) for an upper end
+    nb = max(n, 1)
     uu = np.zeros(n)
     ui = np.zeros(n)
     vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
-    # the balls whose footprint box, one column wider on each side (so that no rounding of the box
-    # drops a ball the chord test would keep), holds the row, by centre height; per column those
-    # whose box holds it: the same chords as testing every ball.  Their lower and upper ends are
-    # sorted apart (by insertion: nearly in order already, the balls going up) and merged.  Ends at
-    # the same height may come in another order than one insertion sort of all ends gave, which
-    # changes nothing: only the gaps of positive length between ends count, each with the cover
-    # count and id sum of all the ends below it (N = 100: 5x faster)
-    boxes, _ = _footprints(x0, y0, h, nx, ny, centers, radii)
-    row = np.empty(max(n, 1), np.int64)
-    rowz = np.empty(max(n, 1))
-    lz = np.empty(max(n, 1))
-    lo_ = np.empty(max(n, 1), np.int64)
-    uz = np.empty(max(n, 1))
-    uo = np.empty(max(n, 1), np.int64)
+    # per ball over the row (index t): id, centre y and z, r^2 - dx^2, first and last column
+    rs = np.empty(nb, np.int64)
+    rcy = np.empty(nb)
+    rcz = np.empty(nb)
+    q0s = np.empty(nb)
+    ja = np.empty(nb, np.int64)
+    jb = np.empty(nb, np.int64)
+    hv = np.empty(nb)  # the half chord on the current column
+    al = np.empty(nb, np.int64)  # the active balls by lower end, and those ends
+    lk = np.empty(nb)
+    au = np.empty(nb, np.int64)  # by upper end
+    uk = np.empty(nb)
+    lz = np.empty(nb + 1)  # the column's chords' ends in order (ids), with a sentinel lower end
+    ls = np.empty(nb + 1, np.int64)
+    uz = np.empty(nb + 1)
+    us = np.empty(nb + 1, np.int64)
     for i in range(nx):
         px = x0 + i * h
         nr = 0
         for s in range(n):
-            if boxes[0, s] - 1 <= i <= boxes[1, s] + 1:
-                row[nr] = s
-                rowz[nr] = centers[s, 2]
-                nr += 1
-        order = np.argsort(rowz[:nr])
+            dx = px - centers[s, 0]
+            q0 = radii[s] * radii[s] - dx * dx
+            if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
+                continue
+            w = np.sqrt(q0)
+            a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
+            b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
+            if b < a:
+                continue
+            rs[nr] = s
+            rcy[nr] = centers[s, 1]
+            rcz[nr] = centers[s, 2]
+            q0s[nr] = q0
+            ja[nr] = a
+            jb[nr] = b
+            nr += 1
+        if nr == 0:
+            continue
+        enter = np.argsort(ja[:nr])
+        ne = 0
+        na = 0
         for j in range(ny):
+            if na > 0:  # the balls whose columns ended leave both orders
+                k2 = 0
+                for k in range(na):
+                    t = al[k]
+                    al[k2] = t
+                    k2 += jb[t] >= j
+                k2 = 0
+                for k in range(na):
+                    t = au[k]
+                    au[k2] = t
+                    k2 += jb[t] >= j
+                na = k2
+            while ne < nr and ja[enter[ne]] == j:
+                al[na] = enter[ne]
+                au[na] = enter[ne]
+                na += 1
+                ne += 1
+            if na == 0:
+                if ne >= nr:
+                    break
+                continue
             py = y0 + j * h
+            for k in range(na):
+                t = al[k]
+                dy = py - rcy[t]
+                d2 = q0s[t] - dy * dy
+                hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
+            for k in range(na):  # insertion sorts from the last column's orders
+                t = al[k]
+                zz = rcz[t] - hv[t]
+                m = k
+                while m > 0 and lk[m - 1] > zz:
+                    lk[m] = lk[m - 1]
+                    al[m] = al[m - 1]
+                    m -= 1
+                lk[m] = zz
+                al[m] = t
+            for k in range(na):
+                t = au[k]
+                zz = rcz[t] + hv[t]
+                m = k
+                while m > 0 and uk[m - 1] > zz:
+                    uk[m] = uk[m - 1]
+                    au[m] = au[m - 1]
+                    m -= 1
+                uk[m] = zz
+                au[m] = t
+            ml = 0  # the chords the column cuts (half > 0)
+            for k in range(na):
+                t = al[k]
+                lz[ml] = lk[k]
+                ls[ml] = rs[t]
+                ml += hv[t] > 0.0
+            mu = 0
+            for k in range(na):
+                t = au[k]
+                uz[mu] = uk[k]
+                us[mu] = rs[t]
+                mu += hv[t] > 0.0
+            if mu == 0:
+                continue
+            lz[ml] = np.inf
             c = i * ny + j
             a0 = start[c]
             npair = (start[c + 1] - a0) // 2
-            ml = 0
-            mu = 0
-            for t in range(nr):
-                s = row[order[t]]
-                if j < boxes[2, s] - 1 or j > boxes[3, s] + 1:
-                    continue
-                half = half_chord(px, py, centers, radii, s)
-                if half > 0.0:
-                    zz = centers[s, 2] - half
-                    k = ml
-                    while k > 0 and lz[k - 1] > zz:
-                        lz[k] = lz[k - 1]
-                        lo_[k] = lo_[k - 1]
-                        k -= 1
-                    lz[k] = zz
-                    lo_[k] = s + 1
-                    ml += 1
-                    zz = centers[s, 2] + half
-                    k = mu
-                    while k > 0 and uz[k - 1] > zz:
-                        uz[k] = uz[k - 1]
-                        uo[k] = uo[k - 1]
-                        k -= 1
-                    uz[k] = zz
-                    uo[k] = -(s + 1)
-                    mu += 1
-            m = ml + mu
             a = 0
             b = 0
-            for q in range(m):
-                if b >= mu or (a < ml and lz[a] <= uz[b]):
-                    ez[q] = lz[a]
-                    eo[q] = lo_[a]
-                    a += 1
-                else:
-                    ez[q] = uz[b]
-                    eo[q] = uo[b]
-                    b += 1
             count = 0
             ids = 0
-            for q in range(m - 1):
-                if eo[q] > 0:
-                    count += 1
-                    ids += eo[q] - 1
-                else:
-                    count -= 1
-                    ids -= -eo[q] - 1
-                if count == 0:
-                    continue
-                za = ez[q]
-                zb = ez[q + 1]
-                if zb <= za:
-                    continue
+            za = 0.0
+            for q in range(2 * mu):  # the ends merged upwards (lower first at a tie), the gaps below each
+                lower = lz[a] <= uz[b]
+                zb = lz[a] if lower else uz[b]
+                gap = zb - za
+                ok = (count > 0) & (gap > 0.0)
                 inside = 0.0
                 for p in range(npair):
                     inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
-                vu += zb - za
-                vi += inside
+                g = gap if ok else 0.0
+                gi = inside if ok else 0.0
+                vu += g
+                vi += gi
                 if count == 1:
-                    uu[ids] += zb - za
-                    ui[ids] += inside
+                    uu[ids] += g
+                    ui[ids] += gi
+                la = ls[a]
+                ub = us[b]
+                count += 1 if lower else -1
+                ids += la if lower else -ub
+                a += 1 if lower else 0
+                b += 0 if lower else 1
+                za = zb
     area = h * h
     return vs * area, vu * area, vi * area, uu * area, ui * area
 
