@@ -58,7 +58,12 @@ Tried and not kept (session 5, load 7, single runs): the polish's first
 to fine) lost IoU in 7 of the 16 N = 50 / 100 cases (up to 0.0016, the
 orange at N = 100; the scans' four largest losses) for 3.5% less CPU in all
 (within the noise); the one-pass contributions
-(column_unique) binned by row were no faster (its end sort dominates).
+(column_unique) binned by row were no faster (its end sort dominates; session 6 keeps each row's
+end orders from column to column instead, 2x).  Session 6, apple N = 100 (JIT, load 1.9): the 681
+exact-IoU gradients are about 1.8 ms each at the polish layout, 1.6 of it _row_unions; computing its
+rim quadratic only on the rim columns (no divisions elsewhere), or updating each column's extreme ends
+and chain by selects instead of branches, was no faster (load 1.5 to 1.9, medians of 3 passes over 56
+recorded layouts).
 
 Session 4 figures (2-core machine shared with other work, load average 4.8
 to 8.1; medians of 3, the code before and after interleaved in one sitting;
