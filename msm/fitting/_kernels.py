@@ -831,6 +831,34 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     return vs * area, vu * area, vi * area, gu * area, gi * area
 
 
+@njit(inline="always")
+def _keep_open(order, jb, j, na):
+    """Drop from ``order[:na]`` the balls whose last column ``jb`` is before column ``j`` (in
+    place, the order kept); returns how many are left."""
+    k2 = 0
+    for k in range(na):
+        t = order[k]
+        order[k2] = t
+        k2 += jb[t] >= j
+    return k2
+
+
+@njit(inline="always")
+def _resort(order, keys, rcz, hv, sign, na):
+    """Sort ``order[:na]`` by chord end ``rcz + sign hv`` (lower ends: ``sign`` -1, upper: +1),
+    the ends into ``keys``, by insertion from the last column's order (nearly sorted: few moves)."""
+    for k in range(na):
+        t = order[k]
+        zz = rcz[t] + sign * hv[t]
+        m = k
+        while m > 0 and keys[m - 1] > zz:
+            keys[m] = keys[m - 1]
+            order[m] = order[m - 1]
+            m -= 1
+        keys[m] = zz
+        order[m] = t
+
+
 @njit
 def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     """Column volumes and, per ball, the union volume only it covers (and its part inside the shape).
@@ -913,17 +941,8 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
         na = 0
         for j in range(ny):
             if na > 0:  # the balls whose columns ended leave both orders
-                k2 = 0
-                for k in range(na):
-                    t = al[k]
-                    al[k2] = t
-                    k2 += jb[t] >= j
-                k2 = 0
-                for k in range(na):
-                    t = au[k]
-                    au[k2] = t
-                    k2 += jb[t] >= j
-                na = k2
+                _keep_open(al, jb, j, na)
+                na = _keep_open(au, jb, j, na)
             while ne < nr and ja[enter[ne]] == j:
                 al[na] = enter[ne]
                 au[na] = enter[ne]
@@ -939,26 +958,8 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
                 dy = py - rcy[t]
                 d2 = q0s[t] - dy * dy
                 hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
-            for k in range(na):  # insertion sorts from the last column's orders
-                t = al[k]
-                zz = rcz[t] - hv[t]
-                m = k
-                while m > 0 and lk[m - 1] > zz:
-                    lk[m] = lk[m - 1]
-                    al[m] = al[m - 1]
-                    m -= 1
-                lk[m] = zz
-                al[m] = t
-            for k in range(na):
-                t = au[k]
-                zz = rcz[t] + hv[t]
-                m = k
-                while m > 0 and uk[m - 1] > zz:
-                    uk[m] = uk[m - 1]
-                    au[m] = au[m - 1]
-                    m -= 1
-                uk[m] = zz
-                au[m] = t
+            _resort(al, lk, rcz, hv, -1.0, na)  # insertion sorts from the last column's orders
+            _resort(au, uk, rcz, hv, 1.0, na)
             ml = 0  # the chords the column cuts (half > 0)
             for k in range(na):
                 t = al[k]
