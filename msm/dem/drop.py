@@ -420,7 +420,9 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
             # record densely while the body touches (or may touch before the chunk ends),
             # sparsely in free flight and at rest
             touching = st["bout"][0, _engine.O_FN] > 0.0 or st["imp_state"][0, _engine.S_OPEN] == 1.0
-            if touching:
+            if coarse == stride:  # one stride throughout: nothing to switch, one call to the chunk's end
+                s_rec, n = stride, sup_end - done
+            elif touching:
                 ke_now = float(_engine.kinetic_energy.py_func(0, st["vel"], st["Lb"], st["mass"], st["inertia"]))
                 if ke_now < quiet_ke:
                     s_rec, n = coarse, sup_end - done
