@@ -11,6 +11,7 @@ plane) and ``msm.Scene`` both build their state here and run it through
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -43,6 +44,15 @@ def rotations(quat, Rm):
 
     Rm[...] = np.stack(rotation_matrix.py_func(quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]),
                        axis=-1).reshape(Rm.shape)
+
+
+@functools.lru_cache(maxsize=1)
+def _no_mesh():
+    """The stand-in mesh of a scene without one: a triangle 1e9 m away that no kernel reads
+    (``has_mesh`` False); built once a process (its grid took ~0.4 ms of every drop)."""
+    from .meshsurface import MeshSurface
+
+    return MeshSurface([[1e9, 1e9, 1e9], [1e9 + 1, 1e9, 1e9], [1e9, 1e9 + 1, 1e9]], [[0, 1, 2]])
 
 
 def engine_state(bodies, positions, quaternions, velocities, angular_velocities, *, body_mat, params,
@@ -130,7 +140,7 @@ def engine_state(bodies, positions, quaternions, velocities, angular_velocities,
         face_mat = np.asarray(mesh_mat, np.int64)[owner]
         st["has_mesh"] = True
     else:
-        mesh = MeshSurface([[1e9, 1e9, 1e9], [1e9 + 1, 1e9, 1e9], [1e9, 1e9 + 1, 1e9]], [[0, 1, 2]])
+        mesh = _no_mesh()
         face_mat = np.zeros(1, np.int64)
         st["has_mesh"] = False
     vface = np.zeros(len(mesh.vertices), np.int64)
