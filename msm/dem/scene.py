@@ -528,7 +528,7 @@ class Scene:
             self._state = self._build(skin)
             if keep is not None and keep["pos"].shape == self._state["pos"].shape:
                 for k in ("pos", "quat", "vel", "Lb"):
-                    self._state[k] = keep[k]
+                    self._state[k][...] = keep[k]  # (into the packed block: scene_run.pack_bodies)
             carry = getattr(self, "_sleep_carry", None)
             if carry is not None and len(carry[0]) <= len(self.instances):
                 nk = len(carry[0])  # the old bodies keep sleeping (drop_body)
@@ -644,7 +644,8 @@ class Scene:
                 if status == E.IMPACT_OVERFLOW:
                     st["impacts"] = np.concatenate([st["impacts"], np.zeros_like(st["impacts"])], axis=0)
                 if until_rest and status in (E.OK, E.REBUILD) and done % check == 0:
-                    ke = sum(float(E.kinetic_energy(b, st["vel"], st["Lb"], st["mass"], st["inertia"]))
+                    ke = sum(float(E.kinetic_energy(b, R.kernel_arg(st, "vel"), R.kernel_arg(st, "Lb"), st["mass"],
+                                                     R.kernel_arg(st, "inertia")))
                              for b in range(B))
                     if ke < rest_energy:  # (a rebuild due is left to the next run's start)
                         stopped_at_rest = True
@@ -738,7 +739,8 @@ class Scene:
             from . import scene_run
 
             scene_run.rotations(self._state["quat"], self._state["Rm"])
-            E.world_spheres(self._state["pos"], self._state["Rm"], self._state["sph_body"],
+            E.world_spheres(scene_run.kernel_arg(self._state, "pos"), scene_run.kernel_arg(self._state, "Rm"),
+                            self._state["sph_body"],
                             self._state["sph_off"], self._state["sph_x"])
             x, r = self._state["sph_x"], self._state["sph_rad"]
         else:

@@ -183,7 +183,57 @@ def engine_state(bodies, positions, quaternions, velocities, angular_velocities,
 
     allocate(st, len(planes) + len(meshes) + 2, feat_owner=feat_owner)
     sleep_state(st)
+    pack_bodies(st)
     return st
+
+
+# the per-body float arrays of two or more columns packed into one (B, K) block (issue 17: the
+# scene's cost per clump-step grew 2x from 1000 to 10,000 clumps with the same instructions: each
+# clump-step touched a row of ~30 separate per-body arrays, 30 streams of cache lines, more than
+# the prefetcher follows), in the order a step reads them.  The Python layer keeps each array's
+# name and shape (``st[k]``, a view of its columns); the kernels get ``st["wide"][k]``, the same
+# memory as a C-contiguous (B, K) array starting at the array's first column (a row of it runs on
+# into the next arrays' columns, which the kernels never index: they index only the array's own
+# columns), so their argument types, their code and the built kernel's signature are those of
+# separate arrays.  (Views of the columns, numba's 'A' layout, cost 15% at 1000 clumps: a
+# multiply and a stride register per index.)  The 1-D arrays (mass, reach ...) stay separate (a
+# C-contiguous 1-D array cannot be strided), and ``curv_state``, whose width the kernel reads.
+# Nothing may replace a packed array: write into it (``st[k][...] = ...``)
+PACKED = ("pos", "vel", "quat", "Lb", "force", "torque", "Rm", "inertia", "inv_inertia", "vpred",
+          "wpred", "box_c", "box_h", "bout", "imp_state", "pe_ref", "pos_build", "quat_build")
+
+
+def pack_bodies(st):
+    """Put the :data:`PACKED` arrays of ``st`` side by side in one 64-byte aligned block of B rows
+    of K float64 (K a whole number of cache lines and of 3: ``Rm``'s wide view is (B, K / 3, 3)),
+    values kept: ``st[k]`` a view of its columns, ``st["wide"][k]`` the kernels' view."""
+    B = st["pos"].shape[0]
+    widths = [int(np.prod(st[k].shape[1:], dtype=np.int64)) for k in PACKED]
+    K = -(-sum(widths) // 24) * 24
+    raw = np.zeros((B + 1) * K + 8)  # (a row of padding: the last row's wide views run into it)
+    a = (-raw.ctypes.data % 64) // 8
+    flat = raw[a:a + (B + 1) * K]
+    blk = flat[:B * K].reshape(B, K)
+    wide = {}
+    c = 0
+    for k, w in zip(PACKED, widths):
+        old = st[k]
+        v = blk[:, c:c + w].reshape(old.shape)
+        if not np.may_share_memory(v, blk):  # (a reshape that copies: never for these shapes)
+            raise AssertionError(f"packed {k} is not a view")
+        v[...] = old
+        st[k] = v
+        wv = flat[c:c + B * K].reshape((B, K) if old.ndim == 2 else (B, K // 3, 3))
+        assert wv.flags.c_contiguous
+        wide[k] = wv
+        c += w
+    st["body_block"] = blk
+    st["wide"] = wide
+
+
+def kernel_arg(st, k):
+    """The state's array ``k`` as the kernels take it (a packed one's wide view, :func:`pack_bodies`)."""
+    return st["wide"].get(k, st[k]) if "wide" in st else st[k]
 
 
 def sleep_state(st, *, sleep=False, sleep_speed=0.0, sleep_steps=1, rest_speed2=None):
@@ -397,14 +447,14 @@ def rebuild(st):
     from .neighbors import find_pairs, sphere_pairs_of_bodies
 
     rotations(st["quat"], st["Rm"])
-    E.world_spheres(st["pos"], st["Rm"], st["sph_body"], st["sph_off"], st["sph_x"])
+    E.world_spheres(kernel_arg(st, "pos"), kernel_arg(st, "Rm"), st["sph_body"], st["sph_off"], st["sph_x"])
     B = st["pos"].shape[0]
     S = st["sph_x"].shape[0]
     skin = st["skin"]
     near = np.zeros(B, np.int8)
     pairs = np.zeros((0, 2), np.int32)
     if B > 1:
-        bp, st["buffers"][0] = find_pairs(st["pos"], st["reach"], np.arange(B), skin,
+        bp, st["buffers"][0] = find_pairs(np.ascontiguousarray(st["pos"]), st["reach"], np.arange(B), skin,
                                           buffer=st["buffers"][0])
         if len(bp):  # the sphere pairs of the body pairs (the same list as find_pairs of their spheres)
             sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
@@ -465,7 +515,7 @@ def rebuild(st):
             # within reach + skin of it (reach >= |offset| + r); only their spheres are looked up (a
             # bin of 1000 apples: a fifth of them; 4.7 -> ~1 ms a rebuild, the same candidates)
             bc = np.zeros(B + 1, np.int64)
-            mesh_candidates_kernel(st["pos"], st["reach"] * (1.0 + 1e-9) + 1e-12, skin, st["mesh"], bc,
+            mesh_candidates_kernel(np.ascontiguousarray(st["pos"]), st["reach"] * (1.0 + 1e-9) + 1e-12, skin, st["mesh"], bc,
                                    np.empty(0, np.int64))  # (counts only: nothing fits)
             sub = np.flatnonzero((bc[1:] != 0)[st["sph_body"]])
             xm, rad = np.ascontiguousarray(xm[sub]), np.ascontiguousarray(rad[sub])
@@ -498,8 +548,8 @@ def rebuild(st):
         n_open = (st["ev"][0][:, :, 0] >= 0).sum(axis=1)
         ensure_slots(st, int((n_part + n_open).max()) + st["pl_point"].shape[0] + 4)
     st["blk"] = schedule(st)
-    st["pos_build"] = st["pos"].copy()
-    st["quat_build"] = st["quat"].copy()
+    st["pos_build"][...] = st["pos"]
+    st["quat_build"][...] = st["quat"]
     st["n_builds"] += 1
 
 
@@ -550,7 +600,7 @@ def _start_apart(st):
 def start(st):
     """Forces of the current state (before the first step) and the potential-energy reference."""
     rotations(st["quat"], st["Rm"])
-    st["pe_ref"] = st["pos"].copy()
+    st["pe_ref"][...] = st["pos"]
     if not _start_apart(st):
         initial_forces(st)
 
@@ -559,9 +609,9 @@ def initial_forces(st):
     """:func:`msm.dem.engine.initial_forces` on the state ``st`` (its rotations current)."""
     from . import engine as E
 
-    E.initial_forces(st["law"], st["pos"], st["vel"], st["Lb"], st["mass"], st["inertia"], st["inv_mass"],
-                     st["inv_inertia"], st["body_mat"], st["force"], st["torque"], st["Rm"], st["vpred"],
-                     st["wpred"], st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
+    a = [kernel_arg(st, k) for k in ("pos", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_inertia", "body_mat",
+                                     "force", "torque", "Rm", "vpred", "wpred")]
+    E.initial_forces(st["law"], *a, st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
                      st["sph_x"], st["sph_d"], st["params"], st["pl_point"], st["pl_normal"], st["pl_mat"],
                      st["shear_pl"], st["pairs"], st["pcount"], st["jcount"], st["jlist"], st["curv_idx"],
                      st["curv"], st["curv_k"], st["curv_state"])
@@ -644,7 +694,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     st["rec_ctl"][1] = coarse - step0 % coarse
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
-        n_chunks, bool(skip_far), st["ref_normal"], *[st[k] for k in STATE_KEYS],
+        n_chunks, bool(skip_far), st["ref_normal"], *[kernel_arg(st, k) for k in STATE_KEYS],
         *[rec[k] for k in REC_KEYS], record_contacts,
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
