@@ -2,6 +2,8 @@
 block with their own names and shapes, the kernels' C-contiguous wide views of the same memory, and
 the same bits as separate arrays (runs that rebuild their lists, start in contact and keep their
 pose across a change of skin)."""
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -56,7 +58,7 @@ def test_packed_arrays_are_views_of_one_block_and_the_kernels_views_alias_them()
         w.reshape(B, -1)[0, 0] -= 1.0
     # the columns do not overlap
     starts = sorted((st[k].ctypes.data, int(np.prod(st[k].shape[1:])), k) for k in scene_run.PACKED)
-    for (a, n, ka), (b, _, kb) in zip(starts, starts[1:]):
+    for (a, n, ka), (b, _, kb) in pairwise(starts):
         assert a + 8 * n <= b, (ka, kb)
     # the arrays the kernels get have the types of separate arrays (the built kernel's signature)
     assert all(scene_run.kernel_arg(st, k).flags.c_contiguous for k in scene_run.STATE_KEYS
