@@ -741,7 +741,7 @@ class Scene:
             scene_run.rotations(self._state["quat"], self._state["Rm"])
             E.world_spheres(scene_run.kernel_arg(self._state, "pos"), scene_run.kernel_arg(self._state, "Rm"),
                             self._state["sph_body"],
-                            scene_run.kernel_arg(self._state, "sph_off"), scene_run.kernel_arg(self._state, "sph_x"))
+                            self._state["sph_off"], self._state["sph_x"])
             x, r = self._state["sph_x"], self._state["sph_rad"]
         else:
             xs, rs = [], []

@@ -203,45 +203,32 @@ PACKED = ("pos", "vel", "quat", "Lb", "force", "torque", "Rm", "inertia", "inv_i
           "wpred", "box_c", "box_h", "bout", "imp_state", "pe_ref", "pos_build", "quat_build")
 
 
-SPHERES_PACKED = ("sph_off", "sph_x", "sph_d", "sph_force", "sph_point", "shear_pl")
-
-
 def pack_bodies(st):
     """Put the :data:`PACKED` arrays of ``st`` side by side in one 64-byte aligned block of B rows
     of K float64 (K a whole number of cache lines and of 3: ``Rm``'s wide view is (B, K / 3, 3)),
     values kept: ``st[k]`` a view of its columns, ``st["wide"][k]`` the kernels' view."""
-    import os
-
-    st["wide"] = {}
-    st["body_block"] = _pack(st, PACKED, 24)
-    if os.environ.get("MSM_PACK_SPHERES"):
-        st["sphere_block"] = _pack(st, SPHERES_PACKED, 4)
-
-
-def _pack(st, keys, unit):
-    n = st[keys[0]].shape[0]
-    widths = [int(np.prod(st[k].shape[1:], dtype=np.int64)) for k in keys]
-    K = -(-sum(widths) // unit) * unit
-    raw = np.zeros((n + 1) * K + 8)  # (a row of padding: the last row's wide views run into it)
+    B = st["pos"].shape[0]
+    widths = [int(np.prod(st[k].shape[1:], dtype=np.int64)) for k in PACKED]
+    K = -(-sum(widths) // 24) * 24
+    raw = np.zeros((B + 1) * K + 8)  # (a row of padding: the last row's wide views run into it)
     a = (-raw.ctypes.data % 64) // 8
-    flat = raw[a:a + (n + 1) * K]
-    blk = flat[:n * K].reshape(n, K)
+    flat = raw[a:a + (B + 1) * K]
+    blk = flat[:B * K].reshape(B, K)
+    wide = {}
     c = 0
-    for k, w in zip(keys, widths):
+    for k, w in zip(PACKED, widths):
         old = st[k]
-        if w == 0:  # (shear_pl without planes)
-            continue
         v = blk[:, c:c + w].reshape(old.shape)
         if not np.may_share_memory(v, blk):  # (a reshape that copies: never for these shapes)
             raise AssertionError(f"packed {k} is not a view")
         v[...] = old
         st[k] = v
-        # the wide view: the trailing dimensions' last one kept, the row stretched to K
-        wv = flat[c:c + n * K].reshape((n, K) if old.ndim == 2 else (n, K // old.shape[-1], old.shape[-1]))
-        assert wv.flags.c_contiguous and (old.ndim == 2 or K % old.shape[-1] == 0)
-        st["wide"][k] = wv
+        wv = flat[c:c + B * K].reshape((B, K) if old.ndim == 2 else (B, K // 3, 3))
+        assert wv.flags.c_contiguous
+        wide[k] = wv
         c += w
-    return blk
+    st["body_block"] = blk
+    st["wide"] = wide
 
 
 def kernel_arg(st, k):
@@ -460,8 +447,7 @@ def rebuild(st):
     from .neighbors import find_pairs, sphere_pairs_of_bodies
 
     rotations(st["quat"], st["Rm"])
-    E.world_spheres(kernel_arg(st, "pos"), kernel_arg(st, "Rm"), st["sph_body"], kernel_arg(st, "sph_off"),
-                    kernel_arg(st, "sph_x"))
+    E.world_spheres(kernel_arg(st, "pos"), kernel_arg(st, "Rm"), st["sph_body"], st["sph_off"], st["sph_x"])
     B = st["pos"].shape[0]
     S = st["sph_x"].shape[0]
     skin = st["skin"]
@@ -471,7 +457,7 @@ def rebuild(st):
         bp, st["buffers"][0] = find_pairs(np.ascontiguousarray(st["pos"]), st["reach"], np.arange(B), skin,
                                           buffer=st["buffers"][0])
         if len(bp):  # the sphere pairs of the body pairs (the same list as find_pairs of their spheres)
-            sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], np.ascontiguousarray(st["sph_x"]), st["sph_rad"], skin,
+            sp, st["buffers"][1] = sphere_pairs_of_bodies(bp, st["sph_first"], st["sph_x"], st["sph_rad"], skin,
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
     if st.get("skin_auto") and len(pairs):
@@ -625,10 +611,10 @@ def initial_forces(st):
 
     a = [kernel_arg(st, k) for k in ("pos", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_inertia", "body_mat",
                                      "force", "torque", "Rm", "vpred", "wpred")]
-    E.initial_forces(st["law"], *a, st["sph_first"], st["sph_body"], kernel_arg(st, "sph_off"), st["sph_rad"],
-                     kernel_arg(st, "sph_x"), kernel_arg(st, "sph_d"), st["params"], st["pl_point"], st["pl_normal"],
-                     st["pl_mat"], kernel_arg(st, "shear_pl"), st["pairs"], st["pcount"], st["jcount"], st["jlist"],
-                     st["curv_idx"], st["curv"], st["curv_k"], st["curv_state"])
+    E.initial_forces(st["law"], *a, st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
+                     st["sph_x"], st["sph_d"], st["params"], st["pl_point"], st["pl_normal"], st["pl_mat"],
+                     st["shear_pl"], st["pairs"], st["pcount"], st["jcount"], st["jlist"], st["curv_idx"],
+                     st["curv"], st["curv_k"], st["curv_state"])
 
 
 def rec_buffers(n, B, S):
