@@ -2,6 +2,7 @@
 block with their own names and shapes, the kernels' C-contiguous wide views of the same memory, and
 the same bits as separate arrays (runs that rebuild their lists, start in contact and keep their
 pose across a change of skin)."""
+import copy
 from itertools import pairwise
 
 import numpy as np
@@ -82,6 +83,21 @@ def test_packed_state_gives_the_bits_of_separate_arrays(monkeypatch):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
         assert [[i.peak_normal_force for i in x] for x in a.impacts] == \
                [[i.peak_normal_force for i in x] for x in b.impacts]
+
+
+def test_a_copied_scene_runs_as_the_original():
+    # copy.deepcopy (and pickling) copies each view on its own: the copy's kernels must still see
+    # the arrays its Python layer holds (scene_run.check_packed packs them again)
+    sc = _scene()
+    sc.run(0.02, record_every=1e-3, skin=2e-3)
+    twin = copy.deepcopy(sc)
+    assert not np.may_share_memory(twin._state["pos"], twin._state["wide"]["pos"])
+    a = sc.run(0.02, record_every=1e-3, skin=2e-3)
+    b = twin.run(0.02, record_every=1e-3, skin=2e-3)
+    assert np.may_share_memory(twin._state["pos"], twin._state["wide"]["pos"])
+    assert np.abs(a.velocity[-1] - a.velocity[0]).max() > 0.01  # something happened
+    for name in ("time", "position", "velocity", "angular_velocity", "normal_force"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 def test_a_drop_packs_its_body_too():

@@ -644,6 +644,7 @@ class Scene:
                 if status == E.IMPACT_OVERFLOW:
                     st["impacts"] = np.concatenate([st["impacts"], np.zeros_like(st["impacts"])], axis=0)
                 if until_rest and status in (E.OK, E.REBUILD) and done % check == 0:
+                    R.check_packed(st)
                     ke = sum(float(E.kinetic_energy(b, R.kernel_arg(st, "vel"), R.kernel_arg(st, "Lb"), st["mass"],
                                                      R.kernel_arg(st, "inertia")))
                              for b in range(B))
@@ -739,6 +740,7 @@ class Scene:
             from . import scene_run
 
             scene_run.rotations(self._state["quat"], self._state["Rm"])
+            scene_run.check_packed(self._state)
             E.world_spheres(scene_run.kernel_arg(self._state, "pos"), scene_run.kernel_arg(self._state, "Rm"),
                             self._state["sph_body"],
                             self._state["sph_off"], self._state["sph_x"])

@@ -232,8 +232,18 @@ def pack_bodies(st):
 
 
 def kernel_arg(st, k):
-    """The state's array ``k`` as the kernels take it (a packed one's wide view, :func:`pack_bodies`)."""
+    """The state's array ``k`` as the kernels take it (a packed one's wide view, :func:`pack_bodies`;
+    :func:`check_packed` first, once per kernel call)."""
     return st["wide"].get(k, st[k]) if "wide" in st else st[k]
+
+
+def check_packed(st):
+    """Pack the state again when a packed array no longer lies in its wide view's memory (a copy of
+    the state: ``copy.deepcopy`` and pickling copy each view on its own; or an array replaced):
+    the arrays as the Python layer holds them are the state, copied into a new block."""
+    w = st.get("wide")
+    if w and not all(np.may_share_memory(st[k], w[k]) for k in PACKED):
+        pack_bodies(st)
 
 
 def sleep_state(st, *, sleep=False, sleep_speed=0.0, sleep_steps=1, rest_speed2=None):
@@ -447,6 +457,7 @@ def rebuild(st):
     from .neighbors import find_pairs, sphere_pairs_of_bodies
 
     rotations(st["quat"], st["Rm"])
+    check_packed(st)
     E.world_spheres(kernel_arg(st, "pos"), kernel_arg(st, "Rm"), st["sph_body"], st["sph_off"], st["sph_x"])
     B = st["pos"].shape[0]
     S = st["sph_x"].shape[0]
@@ -609,6 +620,7 @@ def initial_forces(st):
     """:func:`msm.dem.engine.initial_forces` on the state ``st`` (its rotations current)."""
     from . import engine as E
 
+    check_packed(st)
     a = [kernel_arg(st, k) for k in ("pos", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_inertia", "body_mat",
                                      "force", "torque", "Rm", "vpred", "wpred")]
     E.initial_forces(st["law"], *a, st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
@@ -692,6 +704,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
         raise ValueError(f"stride_free ({coarse}) must be a multiple of stride ({stride})")
     st["rec_ctl"][0] = coarse
     st["rec_ctl"][1] = coarse - step0 % coarse
+    check_packed(st)
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
         n_chunks, bool(skip_far), st["ref_normal"], *[kernel_arg(st, k) for k in STATE_KEYS],
