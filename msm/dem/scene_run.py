@@ -526,8 +526,8 @@ def rebuild(st):
             # within reach + skin of it (reach >= |offset| + r); only their spheres are looked up (a
             # bin of 1000 apples: a fifth of them; 4.7 -> ~1 ms a rebuild, the same candidates)
             bc = np.zeros(B + 1, np.int64)
-            mesh_candidates_kernel(np.ascontiguousarray(st["pos"]), st["reach"] * (1.0 + 1e-9) + 1e-12, skin, st["mesh"], bc,
-                                   np.empty(0, np.int64))  # (counts only: nothing fits)
+            mesh_candidates_kernel(np.ascontiguousarray(st["pos"]), st["reach"] * (1.0 + 1e-9) + 1e-12, skin,
+                                   st["mesh"], bc, np.empty(0, np.int64))  # (counts only: nothing fits)
             sub = np.flatnonzero((bc[1:] != 0)[st["sph_body"]])
             xm, rad = np.ascontiguousarray(xm[sub]), np.ascontiguousarray(rad[sub])
             cs = np.zeros(len(sub) + 1, np.int64)
