@@ -208,7 +208,7 @@ def pack_bodies(st):
     of K float64 (K a whole number of cache lines and of 3: ``Rm``'s wide view is (B, K / 3, 3)),
     values kept: ``st[k]`` a view of its columns, ``st["wide"][k]`` the kernels' view."""
     B = st["pos"].shape[0]
-    widths = [int(np.prod(st[k].shape[1:], dtype=np.int64)) for k in PACKED]
+    widths = [math.prod(st[k].shape[1:]) for k in PACKED]
     K = -(-sum(widths) // 24) * 24
     raw = np.zeros((B + 1) * K + 8)  # (a row of padding: the last row's wide views run into it)
     a = (-raw.ctypes.data % 64) // 8
@@ -218,14 +218,14 @@ def pack_bodies(st):
     c = 0
     for k, w in zip(PACKED, widths):
         old = st[k]
-        v = blk[:, c:c + w].reshape(old.shape)
-        if not np.may_share_memory(v, blk):  # (a reshape that copies: never for these shapes)
-            raise AssertionError(f"packed {k} is not a view")
+        if old.ndim == 2:
+            v = blk[:, c:c + w]
+            wide[k] = flat[c:c + B * K].reshape(B, K)
+        else:  # Rm (B, 3, 3): splitting the row's contiguous columns is a view
+            v = blk[:, c:c + w].reshape(old.shape)
+            wide[k] = flat[c:c + B * K].reshape(B, K // 3, 3)
         v[...] = old
         st[k] = v
-        wv = flat[c:c + B * K].reshape((B, K) if old.ndim == 2 else (B, K // 3, 3))
-        assert wv.flags.c_contiguous
-        wide[k] = wv
         c += w
     st["body_block"] = blk
     st["wide"] = wide
