@@ -467,12 +467,17 @@ def _record(b, r, bout, pos, quat, vel, Lb, mass, inertia, inv_inertia, gravity,
 
 @njit(inline="always")
 def _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force, torque,
-                 gravity, Rm, pos_build, quat_build):
+                 gravity, Rm, pos_build, quat_build, sph_first, sph_off):
     """Can a sphere of body ``b`` move ``skin / 2`` from the list build within the next drift?
 
-    Bound: |dp| + 2 reach sin(angle / 2) + dt (|v| + reach |w|), with v, w after the next
-    half kick.  A cheap squared test ((a + b + c)^2 <= 3 (a^2 + b^2 + c^2)) settles most
-    steps without square roots; the decision is the exact bound's.
+    Bound: |dp| + 2 r_c sin(angle / 2) + dt (|v| + r_c |w|), with v, w after the next half
+    kick and r_c the largest distance of a sub-sphere's centre from the body's (the lists
+    hold sub-sphere pairs and a sub-sphere's mesh candidates by centre distance, so only the
+    centres' motion matters).  A cheap squared test ((a + b + c)^2 <= 3 (a^2 + b^2 + c^2))
+    with ``reach`` >= r_c settles most steps without square roots, then the exact bound with
+    ``reach``; only a body that bound does not clear takes r_c (reach counts the radius
+    too: 0.047 against 0.012 m for a five-sphere apple, whose turning then asked for 1.6-4x
+    the rebuilds).
     """
     ex = pos[b, 0] - pos_build[b, 0]
     ey = pos[b, 1] - pos_build[b, 1]
@@ -500,6 +505,14 @@ def _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, 
         return False
     disp = math.sqrt(dp2) + 2.0 * reach[b] * math.sqrt(rot2)
     disp += dt * (math.sqrt(vv) + reach[b] * math.sqrt(ll) * iimax)
+    if disp <= h:
+        return False
+    rc2 = 0.0
+    for s in range(sph_first[b], sph_first[b + 1]):
+        rc2 = max(rc2, sph_off[s, 0] * sph_off[s, 0] + sph_off[s, 1] * sph_off[s, 1] + sph_off[s, 2] * sph_off[s, 2])
+    rc = math.sqrt(rc2)
+    disp = math.sqrt(dp2) + 2.0 * rc * math.sqrt(rot2)
+    disp += dt * (math.sqrt(vv) + rc * math.sqrt(ll) * iimax)
     return disp > h
 
 
@@ -1164,7 +1177,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
             # ---- will the next drift keep every sphere within skin / 2 of the list?
             if skin > 0.0 and bstat[b] == OK:
                 if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
-                                torque, gravity, Rm, pos_build, quat_build):
+                                torque, gravity, Rm, pos_build, quat_build, sph_first, sph_off):
                     bstat[b] = REBUILD
             # the event buffer must hold the next step's (one per slot, with one to spare), and a new
             # partner find a slot

@@ -356,12 +356,18 @@ REBUILD_PAIR_STEPS = 30.0
 MIN_SKIN_FRACTION = 0.1
 
 
+def centre_reach(st):
+    """(B,) the largest distance of a body's sub-sphere centres from its own (m): how far its
+    turning moves what the lists hold (:func:`msm.dem.engine._rebuild_due`)."""
+    return np.sqrt(np.maximum.reduceat(np.sum(st["sph_off"] ** 2, axis=1), st["sph_first"][:-1]))
+
+
 def list_skin(st, gap2):
     """The skin (m) of the lists about to be built: ``st["skin"]``, or with ``st["skin_auto"]``
     the skin ``s`` that balances the listed pairs out of contact (about ``n_free s / skin``)
-    against the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's points'
-    speed, ``|v| + reach |w|``): ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within
-    [MIN_SKIN_FRACTION, 1] x ``st["skin"]``; ``gap2`` (n,): ``|x_i - x_j|^2 - (r_i + r_j)^2`` of
+    against the rebuilds (one per ``s / (2 v dt)`` steps, ``v`` the fastest body's sub-sphere
+    centres' speed, ``|v| + r_c |w|``, :func:`centre_reach`):
+    ``s = sqrt(2 REBUILD_PAIR_STEPS S v dt skin / n_free)`` within [MIN_SKIN_FRACTION, 1] x ``st["skin"]``; ``gap2`` (n,): ``|x_i - x_j|^2 - (r_i + r_j)^2`` of
     the pairs of the largest skin (n_free: those >= 0).  Any skin gives the same results (a
     pair out of reach adds nothing, and the lists are rebuilt before a sphere can move
     ``skin / 2``), only the cost differs: a settling pile of five-sphere apples lists 21,000
@@ -374,7 +380,7 @@ def list_skin(st, gap2):
     if n_free == 0:
         return skin
     w2 = np.sum((st["Lb"] * st["inv_inertia"]) ** 2, axis=1)  # |w|: the body frame's, the same length
-    v = float(np.max(np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + st["reach"] * np.sqrt(w2)))
+    v = float(np.max(np.sqrt(np.sum(st["vel"] ** 2, axis=1)) + centre_reach(st) * np.sqrt(w2)))
     S = st["sph_x"].shape[0]
     s = math.sqrt(2.0 * REBUILD_PAIR_STEPS * S * v * st["skin_dt"] * skin / n_free)
     return float(min(skin, max(MIN_SKIN_FRACTION * skin, s)))
