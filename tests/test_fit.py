@@ -324,6 +324,87 @@ def test_smooth_rim_gradient_is_the_derivative_of_its_own_column_volumes():
     assert (v0 - v1) / v0 < 1e-3  # a ball of 20 columns radius loses under 0.1% of its volume
 
 
+def _refine_reference(cg, x, n, rim, iters, memory, rmin, ftol, move, free, step0):
+    """ColumnGrid.refine's loop as it ran in Python (numpy) before the kernel column_refine."""
+    def value_and_grad(x):
+        f, g = cg.value_and_grad(x, n, rim)
+        return (f, g * move) if free else (f, g)
+
+    f, g = value_and_grad(x)
+    S, Y, YS = [], [], []
+    stall = 0
+    for _ in range(iters):
+        q = g.copy()
+        alpha = []
+        for s, y, ys in zip(reversed(S), reversed(Y), reversed(YS)):
+            a = (s @ q) / ys
+            alpha.append(a)
+            q -= a * y
+        q *= (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1]) if S else step0 / (np.abs(g).max() + 1e-300)
+        for (s, y, ys), a in zip(zip(S, Y, YS), reversed(alpha)):
+            q += (a - (y @ q) / ys) * s
+        d = -q
+        if g @ d >= 0.0:
+            S, Y, YS = [], [], []
+            d = -g * step0 / (np.abs(g).max() + 1e-300)
+        t = 1.0
+        for _ in range(12):
+            xn = x + t * d
+            xn[3 * n:] = np.maximum(xn[3 * n:], rmin)
+            if cg.fits(xn[: 3 * n].reshape(n, 3), xn[3 * n:]):
+                fn, gn = value_and_grad(xn)
+                if fn <= f + 1e-4 * t * (g @ d):
+                    break
+            t *= 0.3
+        else:
+            if not S:
+                break
+            S, Y, YS = [], [], []
+            continue
+        s, y = xn - x, gn - g
+        if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
+            S.append(s)
+            Y.append(y)
+            YS.append(y @ s)
+            if len(S) > memory:
+                S.pop(0)
+                Y.pop(0)
+                YS.pop(0)
+        stall = stall + 1 if f - fn < ftol * abs(f) else 0
+        x, f, g = xn, fn, gn
+        if stall >= 5:
+            break
+    return x, f
+
+
+@pytest.mark.parametrize("rim,memory,free", [(0.0, 12, False), (0.5, 4, False), (0.5, 50, True)])
+def test_refine_kernel_is_the_python_loop_bit_for_bit(rim, memory, free):
+    """column_refine takes the steps numpy's loop took, to the bit (BLAS ddot for the products), with
+    the curvature memory full and cycling (memory 4 over 80 steps) and balls held."""
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.spheroid(0.04, 0.025, 0.02))
+    cg = ColumnGrid(solid, columns=60)
+    rng = np.random.default_rng(5)
+    n = 9
+    c = rng.normal(size=(n, 3)) * np.array([0.015, 0.008, 0.006])
+    r = rng.uniform(0.006, 0.014, n)
+    x = np.concatenate([c.reshape(-1), r])
+    move = np.ones(4 * n)
+    if free:
+        move[:] = 0.0
+        for s in (1, 4):
+            move[3 * s:3 * s + 3] = 1.0
+            move[3 * n + s] = 1.0
+    args = (x, n, rim, 80, memory, 0.5 * cg.h, 1e-9, move, free, 0.05 * float(np.mean(r)))
+    x_ref, f_ref = _refine_reference(cg, *args)
+    x_k, f_k = K.column_refine(cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny, *args)
+    assert f_k == f_ref
+    np.testing.assert_array_equal(x_k, x_ref)
+    assert f_ref < cg.value_and_grad(x, n, rim)[0]  # it climbed
+    np.testing.assert_array_equal(x, np.concatenate([c.reshape(-1), r]))  # the input is not modified
+
+
 def test_refine_moves_only_the_free_balls():
     from msm.fitting.methods import ColumnGrid
 

@@ -52,7 +52,6 @@ KERNELS = {
     'msm.fitting._kernels.column_iou_grad': (
         ('start', 'z', 'x0', 'y0', 'h', 'nx', 'ny', 'centers', 'radii', 'rim'),
         (
-            ('int64[::1]', 'float64[::1]', 'float64', 'float64', 'float64', 'int64', 'int64', 'float64[:, ::1]', 'float64[::1]', 'float64'),
         ),
     ),
     'msm.fitting._kernels.column_unique': (
@@ -71,6 +70,12 @@ KERNELS = {
         ('points', 'bound', 'vertices', 'faces', 'face_normals', 'grid_lo', 'pitch', 'grid_n', 'cell_start', 'cell_tris'),
         (
             ('float64[:, ::1]', 'float64[::1]', 'float64[:, ::1]', 'int64[:, ::1]', 'float64[:, ::1]', 'float64[::1]', 'float64', 'int64[::1]', 'int64[::1]', 'int64[::1]'),
+        ),
+    ),
+    'msm.fitting._kernels.column_refine': (
+        ('start', 'z', 'x0', 'y0', 'h', 'nx', 'ny', 'x', 'n', 'rim', 'iters', 'memory', 'rmin', 'ftol', 'move', 'free', 'step0'),
+        (
+            ('int64[::1]', 'float64[::1]', 'float64', 'float64', 'float64', 'int64', 'int64', 'float64[::1]', 'int64', 'float64', 'int64', 'int64', 'float64', 'float64', 'float64[::1]', 'boolean', 'float64'),
         ),
     ),
     'msm.massprops._column_moments': (

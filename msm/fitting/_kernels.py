@@ -892,6 +892,13 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     gu, gi : (n, 4) float
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
+    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim)
+
+
+@njit
+def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
+    """:func:`column_iou_grad`'s body (called from Python through that kernel, from numba here: a
+    kernel built ahead of time is not a dispatcher another kernel can call)."""
     n = radii.shape[0]
     boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
                                                                               rim)
@@ -952,6 +959,138 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
                         gi[s, 3] += g3
     area = h * h
     return vs * area, vu * area, vi * area, gu * area, gi * area
+
+
+@njit
+def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free):
+    """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)`` (times
+    ``move`` where ``free``), as :meth:`msm.fitting.methods.ColumnGrid.value_and_grad` computes
+    them from :func:`column_iou_grad` (the same operations in the same order: the same bits)."""
+    c = x[: 3 * n].reshape((n, 3))
+    r = x[3 * n:].copy()
+    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim)
+    d = vs + vu - vi
+    su = vs + vu
+    dd = d * d
+    g = np.empty(4 * n)
+    for s in range(n):
+        for k in range(3):
+            g[3 * s + k] = -((gi[s, k] * su - vi * gu[s, k]) / dd)
+        g[3 * n + s] = -((gi[s, 3] * su - vi * gu[s, 3]) / dd)
+    if free:
+        for k in range(4 * n):
+            g[k] = g[k] * move[k]
+    return -vi / d, g
+
+
+@njit
+def _on_grid(x, n, x0, y0, xmax, ymax):
+    """Whether every ball of packed ``x`` has its footprint on the columns (ColumnGrid.fits)."""
+    for s in range(n):
+        cx = x[3 * s]
+        cy = x[3 * s + 1]
+        r = x[3 * n + s]
+        if not (cx - r >= x0 and cy - r >= y0 and cx + r <= xmax and cy + r <= ymax):
+            return False
+    return True
+
+
+@njit
+def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, ftol, move, free, step0):
+    """L-BFGS with Armijo backtracking on minus the column IoU (:func:`column_iou_grad`), the loop
+    of :meth:`msm.fitting.methods.ColumnGrid.refine` (see there) in one kernel: the same steps,
+    products and tests in the same order, the dot products BLAS's ``ddot`` as numpy's ``@`` (the
+    same bits), so that the Python loop's 0.3 to 0.5 CPU s of an N = 100 fit (the two-loop
+    recursion over up to 50 pairs a step, numpy calls) goes.
+
+    ``x``: packed ``(centres.ravel(), radii)`` on the grid, radii at least ``rmin`` (not
+    modified); ``move``: 1 for the coordinates that move, 0 for those held (used where
+    ``free``); ``step0``: the first step's length.  Returns the last ``x`` and its value (minus
+    the IoU, smoothed where ``rim > 0``).
+    """
+    m4 = 4 * n
+    xmax = x0 + (nx - 1) * h
+    ymax = y0 + (ny - 1) * h
+    x = x.copy()
+    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free)
+    S = np.empty((memory + 1, m4))
+    Y = np.empty((memory + 1, m4))
+    YS = np.empty(memory + 1)
+    alpha = np.empty(memory + 1)
+    head = 0  # the oldest pair's row; rows head, head + 1, ... (mod memory + 1) oldest to newest
+    npair = 0
+    q = np.empty(m4)
+    d = np.empty(m4)
+    xn = np.empty(m4)
+    stall = 0
+    for _ in range(iters):
+        q[:] = g  # the two-loop recursion
+        for k in range(npair - 1, -1, -1):
+            row = (head + k) % (memory + 1)
+            a = np.dot(S[row], q) / YS[row]
+            alpha[k] = a
+            for i in range(m4):
+                q[i] -= a * Y[row, i]
+        if npair > 0:
+            row = (head + npair - 1) % (memory + 1)
+            sc = np.dot(S[row], Y[row]) / np.dot(Y[row], Y[row])
+        else:
+            sc = step0 / (np.abs(g).max() + 1e-300)
+        for i in range(m4):
+            q[i] *= sc
+        for k in range(npair):
+            row = (head + k) % (memory + 1)
+            b = alpha[k] - np.dot(Y[row], q) / YS[row]
+            for i in range(m4):
+                q[i] += b * S[row, i]
+        for i in range(m4):
+            d[i] = -q[i]
+        gd = np.dot(g, d)
+        if gd >= 0.0:
+            npair = 0
+            head = 0
+            gmax = np.abs(g).max() + 1e-300
+            for i in range(m4):
+                d[i] = -g[i] * step0 / gmax
+            gd = np.dot(g, d)
+        t = 1.0
+        found = False
+        for _try in range(12):
+            for i in range(m4):
+                xn[i] = x[i] + t * d[i]
+            for i in range(3 * n, m4):
+                if xn[i] < rmin:
+                    xn[i] = rmin
+            if _on_grid(xn, n, x0, y0, xmax, ymax):
+                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free)
+                if fn <= f + 1e-4 * t * gd:
+                    found = True
+                    break
+            t *= 0.3
+        if not found:
+            if npair == 0:
+                break
+            npair = 0
+            head = 0
+            continue
+        row = (head + npair) % (memory + 1)
+        for i in range(m4):
+            S[row, i] = xn[i] - x[i]
+            Y[row, i] = gn[i] - g[i]
+        sy = np.dot(S[row], Y[row])
+        if sy > 1e-12 * np.sqrt(np.dot(S[row], S[row])) * np.sqrt(np.dot(Y[row], Y[row])):
+            YS[row] = np.dot(Y[row], S[row])
+            npair += 1
+            if npair > memory:
+                head = (head + 1) % (memory + 1)
+                npair -= 1
+        stall = stall + 1 if f - fn < ftol * abs(f) else 0
+        x[:] = xn
+        f = fn
+        g = gn
+        if stall >= 5:
+            break
+    return x, f
 
 
 @njit(inline="always")

@@ -550,54 +550,11 @@ class ColumnGrid:
                 move[3 * free + k] = 1.0
             move[3 * n + free] = 1.0
 
-        def value_and_grad(x):
-            f, g = self.value_and_grad(x, n, rim)
-            return (f, g) if free is None else (f, g * move)
-
-        f, g = value_and_grad(x)
-        S, Y, YS = [], [], []  # steps, gradient changes and their products y @ s (kept: the same value each use)
+        # the loop runs in one kernel (msm.fitting._kernels.column_refine): L-BFGS two-loop recursion
+        # over the last ``memory`` (step, gradient change) pairs, Armijo backtracking (12 tries,
+        # steps x 0.3), the memory dropped when a step fails or points uphill
         step0 = 0.05 * float(np.mean(r))
-        stall = 0
-        for _ in range(int(iters)):
-            q = g.copy()  # L-BFGS two-loop recursion
-            alpha = []
-            for s, y, ys in zip(reversed(S), reversed(Y), reversed(YS)):
-                a = (s @ q) / ys
-                alpha.append(a)
-                q -= a * y
-            q *= (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1]) if S else step0 / (np.abs(g).max() + 1e-300)
-            for (s, y, ys), a in zip(zip(S, Y, YS), reversed(alpha)):
-                q += (a - (y @ q) / ys) * s
-            d = -q
-            if g @ d >= 0.0:
-                S, Y, YS = [], [], []
-                d = -g * step0 / (np.abs(g).max() + 1e-300)
-            t = 1.0
-            for _ in range(12):
-                xn = x + t * d
-                xn[3 * n:] = np.maximum(xn[3 * n:], rmin)
-                if self.fits(xn[: 3 * n].reshape(n, 3), xn[3 * n:]):
-                    fn, gn = value_and_grad(xn)
-                    if fn <= f + 1e-4 * t * (g @ d):
-                        break
-                t *= 0.3
-            else:
-                if not S:
-                    break
-                S, Y, YS = [], [], []
-                continue
-            s, y = xn - x, gn - g
-            if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
-                S.append(s)
-                Y.append(y)
-                YS.append(y @ s)
-                if len(S) > memory:
-                    S.pop(0)
-                    Y.pop(0)
-                    YS.pop(0)
-            stall = stall + 1 if f - fn < ftol * abs(f) else 0
-            x, f, g = xn, fn, gn
-            if stall >= 5:
-                break
+        x, f = K.column_refine(self.start, self.z, self.x0, self.y0, self.h, self.nx, self.ny, x, n, float(rim),
+                               int(iters), int(memory), rmin, ftol, move, free is not None, step0)
         c, r = x[: 3 * n].reshape(n, 3), x[3 * n:]
         return c, r, (-float(f) if rim == 0.0 else self.iou(c, r))
