@@ -814,6 +814,58 @@ def test_balls_that_add_nothing_are_parked_deep_inside():
     assert "parked" in rep.method
 
 
+def _park_reference(cols, cw, rw):
+    """The parking as it ran in Python: all contributions again after each move."""
+    cw = np.array(cw, float)
+    rw = np.array(rw, float)
+    parked = np.zeros(len(rw), bool)
+    lost = 0.0
+    while len(rw) > 1:
+        con = cols.contributions(cw, rw)
+        todo = np.flatnonzero((con <= 1e-5) & ~parked)
+        if len(todo) == 0:
+            break
+        s = todo[int(np.argmin(con[todo]))]
+        lost += max(float(con[s]), 0.0)
+        if lost > 2e-5:
+            break
+        others = np.flatnonzero(np.arange(len(rw)) != s)
+        j = others[int(np.argmax(rw[others] - np.linalg.norm(cw[others] - cw[s], axis=1)))]
+        cw[s] = cw[j]
+        rw[s] = 0.5 * rw[j]
+        parked[s] = True
+    return cw, rw, int(parked.sum())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_parking_kernel_is_the_python_loop_bit_for_bit(seed):
+    """park_buried sweeps again only the columns a move touches (and splits the gaps of the ball a
+    ball is parked in): the same balls parked in the same order to the same places, bit for bit,
+    with dozens of small balls buried in a few large ones."""
+    from msm.fitting import _park_buried
+    from msm.fitting.methods import ColumnGrid
+
+    solid = Solid(shapes.spheroid(0.04, 0.03, 0.025))
+    cg = ColumnGrid(solid, columns=70)
+    rng = np.random.default_rng(seed)
+    big_c = np.array([[-0.015, 0.0, 0.0], [0.015, 0.0, 0.0], [0.0, 0.008, 0.0]])
+    big_r = np.array([0.022, 0.02, 0.018])
+    k = rng.integers(0, 3, 40)
+    small_c = big_c[k] + rng.normal(size=(40, 3)) * 0.004
+    small_r = rng.uniform(0.0005, 0.004, 40)
+    edge_c = rng.normal(size=(6, 3)) * np.array([0.03, 0.02, 0.018])  # balls that add something
+    c = np.vstack([small_c[:20], big_c, edge_c, small_c[20:]])
+    r = np.concatenate([small_r[:20], big_r, rng.uniform(0.004, 0.008, 6), small_r[20:]])
+    cw, rw, parked = _park_buried(cg, c, r)
+    cw0, rw0, parked0 = _park_reference(cg, c, r)
+    assert parked == parked0 and parked >= 20
+    np.testing.assert_array_equal(cw, cw0)
+    np.testing.assert_array_equal(rw, rw0)
+    # column_unique from its shared row sweep: the IoU it implies is column_overlap's
+    vs, vu, vi, uu, ui = K.column_unique(cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny, cw, rw)
+    assert vi / (vs + vu - vi) == pytest.approx(cg.iou(cw, rw), abs=1e-12)
+
+
 def test_union_of_two_spheres_is_recovered_exactly():
     # a solid that *is* a union of 2 balls: an exact representation exists
     pitch = 0.0005

@@ -78,6 +78,12 @@ KERNELS = {
             ('int64[::1]', 'float64[::1]', 'float64', 'float64', 'float64', 'int64', 'int64', 'float64[::1]', 'int64', 'float64', 'int64', 'int64', 'float64', 'float64', 'float64[::1]', 'boolean', 'float64'),
         ),
     ),
+    'msm.fitting._kernels.park_buried': (
+        ('start', 'z', 'x0', 'y0', 'h', 'nx', 'ny', 'centers', 'radii', 'each', 'total'),
+        (
+            ('int64[::1]', 'float64[::1]', 'float64', 'float64', 'float64', 'int64', 'int64', 'float64[:, ::1]', 'float64[::1]', 'float64', 'float64'),
+        ),
+    ),
     'msm.massprops._column_moments': (
         ('centers', 'radii', 'x0', 'y0', 'h', 'nx', 'ny'),
         (

@@ -55,7 +55,7 @@ MODULE = "_aot"
 ENTRIES = tuple(("msm.fitting._kernels", k) for k in (
     "column_hits", "voxel_fractions", "column_overlap", "column_voxel_counts", "soft_union_loss",
     "ball_uncovered", "ball_mark", "min_union_loss", "column_iou_grad", "column_unique",
-    "union_distance_grid", "mesh_distances", "column_refine")) + (("msm.massprops", "_column_moments"),)
+    "union_distance_grid", "mesh_distances", "column_refine", "park_buried")) + (("msm.massprops", "_column_moments"),)
 _state = {}
 
 

@@ -433,9 +433,15 @@ def _park_buried(cols, cw, rw):
     1e-5 of IoU are parked, least first, until 2e-5 in all would be lost.
     Returns centres, radii and the number parked.
     """
-    cw = np.array(cw, float)
-    rw = np.array(rw, float)
-    parked = np.zeros(len(rw), bool)
+    cw = np.array(cw, float).reshape(-1, 3)
+    rw = np.array(rw, float).reshape(-1)
+    if len(rw) > 1 and cols.fits(cw, rw):  # one kernel, which sweeps again only the rows a move touches
+        from . import _kernels as K
+
+        cw, rw, parked = K.park_buried(cols.start, cols.z, cols.x0, cols.y0, cols.h, cols.nx, cols.ny, cw, rw,
+                                       1e-5, 2e-5)
+        return cw, rw, int(parked)
+    parked = np.zeros(len(rw), bool)  # balls off the columns: contributions by the solid's own columns
     lost = 0.0
     while len(rw) > 1:
         con = cols.contributions(cw, rw)  # again after each move: two coincident balls bury each other

@@ -1121,6 +1121,184 @@ def _resort(order, keys, rcz, hv, sign, na):
         order[m] = t
 
 
+@njit(inline="always")
+def _column_gaps(start, z, c, j, lz, ls, uz, us, ml, mu, rg, rgi, rid, rcol, rz, m):
+    """Column ``c``'s sweep over its chords' ends in order (lower ``lz[:ml]``, upper ``uz[:mu]``,
+    the balls' ids ``ls``, ``us``): its gaps of positive length from ``m`` on (length, part
+    inside the shape, the sole ball covering it or -1, and ``j``); returns the new ``m``."""
+    lz[ml] = np.inf
+    a0 = start[c]
+    npair = (start[c + 1] - a0) // 2
+    a = 0
+    b = 0
+    count = 0
+    ids = 0
+    za = 0.0
+    for q in range(2 * mu):  # the ends merged upwards (lower first at a tie), the gaps below each
+        lower = lz[a] <= uz[b]
+        zb = lz[a] if lower else uz[b]
+        gap = zb - za
+        if (count > 0) & (gap > 0.0):
+            inside = 0.0
+            for p in range(npair):
+                inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+            rg[m] = gap
+            rgi[m] = inside
+            rid[m] = ids if count == 1 else -1
+            rcol[m] = j
+            rz[m, 0] = za
+            rz[m, 1] = zb
+            m += 1
+        la = ls[a]
+        ub = us[b]
+        count += 1 if lower else -1
+        ids += la if lower else -ub
+        a += 1 if lower else 0
+        b += 0 if lower else 1
+        za = zb
+    return m
+
+
+@njit
+def _unique_column(i, j, start, z, y0, h, ny, centers, rlist, rq0, ra, rb, nr, lz, ls, uz, us, rg, rgi, rid, rcol, rz,
+                   m):
+    """Column ``(i, j)``'s gaps as :func:`_unique_row` finds them (the same chords, ends and
+    tests; its ends sorted afresh: the order of ends at one height changes no gap), from the
+    balls that reach row ``i`` (:func:`_row_balls`); returns the new ``m``."""
+    py = y0 + j * h
+    ml = 0
+    for k in range(nr):
+        if j < ra[k] or j > rb[k]:
+            continue
+        s = rlist[k]
+        dy = py - centers[s, 1]
+        d2 = rq0[k] - dy * dy
+        hv = np.sqrt(d2) if d2 > 0.0 else 0.0
+        if not hv > 0.0:
+            continue
+        lo = centers[s, 2] + -1.0 * hv
+        hi = centers[s, 2] + 1.0 * hv
+        q = ml  # insertion by end (ids with them)
+        while q > 0 and lz[q - 1] > lo:
+            lz[q] = lz[q - 1]
+            ls[q] = ls[q - 1]
+            q -= 1
+        lz[q] = lo
+        ls[q] = s
+        q = ml
+        while q > 0 and uz[q - 1] > hi:
+            uz[q] = uz[q - 1]
+            us[q] = us[q - 1]
+            q -= 1
+        uz[q] = hi
+        us[q] = s
+        ml += 1
+    if ml == 0:
+        return m
+    return _column_gaps(start, z, i * ny + j, j, lz, ls, uz, us, ml, ml, rg, rgi, rid, rcol, rz, m)
+
+
+@njit
+def _unique_scratch(n, ny):
+    """:func:`_unique_row`'s work arrays for ``n`` balls and ``ny`` columns a row, and its gap
+    records (at most two gaps a ball and column)."""
+    nb = max(n, 1)
+    # per ball over the row (index t): id, centre y and z, r^2 - dx^2, first and last column
+    rs = np.empty(nb, np.int64)
+    rcy = np.empty(nb)
+    rcz = np.empty(nb)
+    q0s = np.empty(nb)
+    ja = np.empty(nb, np.int64)
+    jb = np.empty(nb, np.int64)
+    hv = np.empty(nb)  # the half chord on the current column
+    al = np.empty(nb, np.int64)  # the active balls by lower end, and those ends
+    lk = np.empty(nb)
+    au = np.empty(nb, np.int64)  # by upper end
+    uk = np.empty(nb)
+    lz = np.empty(nb + 1)  # the column's chords' ends in order (ids), with a sentinel lower end
+    ls = np.empty(nb + 1, np.int64)
+    uz = np.empty(nb + 1)
+    us = np.empty(nb + 1, np.int64)
+    rg = np.empty(2 * nb * ny)  # the row's gaps of positive length: length, part inside, sole ball or -1
+    rgi = np.empty(2 * nb * ny)
+    rid = np.empty(2 * nb * ny, np.int64)
+    rcol = np.empty(2 * nb * ny, np.int64)
+    rz = np.empty((2 * nb * ny, 2))  # and its ends
+    return rs, rcy, rcz, q0s, ja, jb, hv, al, lk, au, uk, lz, ls, uz, us, rg, rgi, rid, rcol, rz
+
+
+@njit
+def _unique_row(i, start, z, x0, y0, h, ny, centers, radii, rs, rcy, rcz, q0s, ja, jb, hv, al, lk, au, uk, lz, ls,
+                uz, us, rg, rgi, rid, rcol, rz):
+    """Row ``i`` of :func:`column_unique`'s sweep: its gaps of positive length, column by column
+    upwards, into ``rg`` (length), ``rgi`` (part inside the shape), ``rid`` (the sole ball over
+    the gap, or -1 where several are), ``rcol`` (the column) and ``rz`` (its ends); returns how many (what :func:`column_unique` and
+    :func:`park_buried` sum, in this order)."""
+    n = radii.shape[0]
+    px = x0 + i * h
+    nr = 0
+    m = 0
+    for s in range(n):
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
+            continue
+        w = np.sqrt(q0)
+        a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
+        b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
+        if b < a:
+            continue
+        rs[nr] = s
+        rcy[nr] = centers[s, 1]
+        rcz[nr] = centers[s, 2]
+        q0s[nr] = q0
+        ja[nr] = a
+        jb[nr] = b
+        nr += 1
+    if nr == 0:
+        return 0
+    enter = np.argsort(ja[:nr])
+    ne = 0
+    na = 0
+    for j in range(ny):
+        if na > 0:  # the balls whose columns ended leave both orders
+            _keep_open(al, jb, j, na)
+            na = _keep_open(au, jb, j, na)
+        while ne < nr and ja[enter[ne]] == j:
+            al[na] = enter[ne]
+            au[na] = enter[ne]
+            na += 1
+            ne += 1
+        if na == 0:
+            if ne >= nr:
+                break
+            continue
+        py = y0 + j * h
+        for k in range(na):
+            t = al[k]
+            dy = py - rcy[t]
+            d2 = q0s[t] - dy * dy
+            hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
+        _resort(al, lk, rcz, hv, -1.0, na)  # insertion sorts from the last column's orders
+        _resort(au, uk, rcz, hv, 1.0, na)
+        ml = 0  # the chords the column cuts (half > 0)
+        for k in range(na):
+            t = al[k]
+            lz[ml] = lk[k]
+            ls[ml] = rs[t]
+            ml += hv[t] > 0.0
+        mu = 0
+        for k in range(na):
+            t = au[k]
+            uz[mu] = uk[k]
+            us[mu] = rs[t]
+            mu += hv[t] > 0.0
+        if mu == 0:
+            continue
+        m = _column_gaps(start, z, i * ny + j, j, lz, ls, uz, us, ml, mu, rg, rgi, rid, rcol, rz, m)
+    return m
+
+
 @njit
 def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     """Column volumes and, per ball, the union volume only it covers (and its part inside the shape).
@@ -1154,121 +1332,306 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     vs, vu, vi : float;  uu, ui : (n,) float (unit^3)
     """
     n = radii.shape[0]
-    nb = max(n, 1)
     uu = np.zeros(n)
     ui = np.zeros(n)
     vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
-    # per ball over the row (index t): id, centre y and z, r^2 - dx^2, first and last column
-    rs = np.empty(nb, np.int64)
-    rcy = np.empty(nb)
-    rcz = np.empty(nb)
-    q0s = np.empty(nb)
-    ja = np.empty(nb, np.int64)
-    jb = np.empty(nb, np.int64)
-    hv = np.empty(nb)  # the half chord on the current column
-    al = np.empty(nb, np.int64)  # the active balls by lower end, and those ends
-    lk = np.empty(nb)
-    au = np.empty(nb, np.int64)  # by upper end
-    uk = np.empty(nb)
-    lz = np.empty(nb + 1)  # the column's chords' ends in order (ids), with a sentinel lower end
-    ls = np.empty(nb + 1, np.int64)
-    uz = np.empty(nb + 1)
-    us = np.empty(nb + 1, np.int64)
+    sc = _unique_scratch(n, ny)
+    rg, rgi, rid = sc[15], sc[16], sc[17]
     for i in range(nx):
-        px = x0 + i * h
-        nr = 0
-        for s in range(n):
-            dx = px - centers[s, 0]
-            q0 = radii[s] * radii[s] - dx * dx
-            if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
-                continue
-            w = np.sqrt(q0)
-            a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
-            b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
-            if b < a:
-                continue
-            rs[nr] = s
-            rcy[nr] = centers[s, 1]
-            rcz[nr] = centers[s, 2]
-            q0s[nr] = q0
-            ja[nr] = a
-            jb[nr] = b
-            nr += 1
-        if nr == 0:
-            continue
-        enter = np.argsort(ja[:nr])
-        ne = 0
-        na = 0
-        for j in range(ny):
-            if na > 0:  # the balls whose columns ended leave both orders
-                _keep_open(al, jb, j, na)
-                na = _keep_open(au, jb, j, na)
-            while ne < nr and ja[enter[ne]] == j:
-                al[na] = enter[ne]
-                au[na] = enter[ne]
-                na += 1
-                ne += 1
-            if na == 0:
-                if ne >= nr:
-                    break
-                continue
-            py = y0 + j * h
-            for k in range(na):
-                t = al[k]
-                dy = py - rcy[t]
-                d2 = q0s[t] - dy * dy
-                hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
-            _resort(al, lk, rcz, hv, -1.0, na)  # insertion sorts from the last column's orders
-            _resort(au, uk, rcz, hv, 1.0, na)
-            ml = 0  # the chords the column cuts (half > 0)
-            for k in range(na):
-                t = al[k]
-                lz[ml] = lk[k]
-                ls[ml] = rs[t]
-                ml += hv[t] > 0.0
-            mu = 0
-            for k in range(na):
-                t = au[k]
-                uz[mu] = uk[k]
-                us[mu] = rs[t]
-                mu += hv[t] > 0.0
-            if mu == 0:
-                continue
-            lz[ml] = np.inf
-            c = i * ny + j
-            a0 = start[c]
-            npair = (start[c + 1] - a0) // 2
-            a = 0
-            b = 0
-            count = 0
-            ids = 0
-            za = 0.0
-            for q in range(2 * mu):  # the ends merged upwards (lower first at a tie), the gaps below each
-                lower = lz[a] <= uz[b]
-                zb = lz[a] if lower else uz[b]
-                gap = zb - za
-                ok = (count > 0) & (gap > 0.0)
-                inside = 0.0
-                for p in range(npair):
-                    inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
-                g = gap if ok else 0.0
-                gi = inside if ok else 0.0
-                vu += g
-                vi += gi
-                if count == 1:
-                    uu[ids] += g
-                    ui[ids] += gi
-                la = ls[a]
-                ub = us[b]
-                count += 1 if lower else -1
-                ids += la if lower else -ub
-                a += 1 if lower else 0
-                b += 0 if lower else 1
-                za = zb
+        m = _unique_row(i, start, z, x0, y0, h, ny, centers, radii, *sc)
+        for k in range(m):  # vu, vi, uu, ui as the sweep added them (its gaps of zero length added 0.0)
+            vu += rg[k]
+            vi += rgi[k]
+            t = rid[k]
+            if t >= 0:
+                uu[t] += rg[k]
+                ui[t] += rgi[k]
     area = h * h
     return vs * area, vu * area, vi * area, uu * area, ui * area
+
+
+@njit
+def _grow(a, m):
+    """``a`` with room for at least ``m`` elements (doubled, the first ones kept)."""
+    if a.shape[0] >= m:
+        return a
+    b = np.empty(max(m, 2 * a.shape[0]), a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+@njit
+def _row_balls(px, y0, h, ny, centers, radii, rlist, rq0, ra, rb):
+    """The balls that take part in the row at ``px``, with their ``r^2 - dx^2`` and first and last
+    columns (:func:`_unique_row`'s tests and values); returns how many."""
+    nr = 0
+    for s in range(radii.shape[0]):
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        if q0 <= 0.0:
+            continue
+        w = np.sqrt(q0)
+        a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
+        b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
+        if b < a:
+            continue
+        rlist[nr] = s
+        rq0[nr] = q0
+        ra[nr] = a
+        rb[nr] = b
+        nr += 1
+    return nr
+
+
+@njit
+def _mark_columns(dirty, i, px, y0, h, ny, cx, cy, r):
+    """Mark in ``dirty`` the columns of row ``i`` a ball of centre ``(cx, cy)`` and radius ``r``
+    is active on in :func:`_unique_row` (its first to last column there); returns whether any."""
+    dx = px - cx
+    q0 = r * r - dx * dx
+    if q0 <= 0.0:
+        return False
+    w = np.sqrt(q0)
+    a = max(0, int(np.floor((cy - w - y0) / h)))
+    b = min(ny - 1, int(np.ceil((cy + w - y0) / h)))
+    for j in range(a, b + 1):
+        dirty[i * ny + j] = True
+    return b >= a
+
+
+@njit
+def _room(cofs, ccap, fz, fid, tail, k, m):
+    """Room for ``m`` gaps in column ``k`` of the gap store of :func:`park_buried` (the caller
+    then writes all of them): where it has less, the column moves to the store's end (the store
+    doubled when full), with room for ``2 m``.  Returns the store and its end."""
+    if m <= ccap[k]:
+        return fz, fid, tail
+    cap = 2 * m
+    if tail + cap > fz.shape[0]:
+        grow = max(tail + cap, 2 * fz.shape[0])
+        nz = np.empty((grow, 4))
+        nid = np.empty(grow, np.int64)
+        nz[:tail] = fz[:tail]
+        nid[:tail] = fid[:tail]
+        fz, fid = nz, nid
+    cofs[k] = tail
+    ccap[k] = cap
+    return fz, fid, tail + cap
+
+
+@njit
+def _put_gap(fz, fid, e, za, zb, z, a0, npair, t):
+    """Gap ``[za, zb]`` as :func:`_column_gaps` records it, at ``e``."""
+    inside = 0.0
+    for p in range(npair):
+        inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+    fz[e, 0] = zb - za
+    fz[e, 1] = inside
+    fz[e, 2] = za
+    fz[e, 3] = zb
+    fid[e] = t
+
+
+@njit
+def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair, tmpz, tmpid):
+    """A chord ``[lo, hi]`` inside the union's gaps ``fz[a0:a0 + cnt]`` (a ball within another):
+    the gaps it cuts split at its ends, those within it covered twice (no sole ball); the gaps
+    a fresh sweep (:func:`_column_gaps`) finds, into ``tmpz``, ``tmpid``; returns how many."""
+    m = 0
+    for e in range(a0, a0 + cnt):
+        za = fz[e, 2]
+        zb = fz[e, 3]
+        if zb <= lo or za >= hi:  # outside the chord (a gap ending at an end of it: kept whole)
+            for f in range(4):
+                tmpz[m, f] = fz[e, f]
+            tmpid[m] = fid[e]
+            m += 1
+            continue
+        p = za
+        if za < lo:  # the part below
+            _put_gap(tmpz, tmpid, m, za, lo, z, za0, npair, fid[e])
+            m += 1
+            p = lo
+        q = hi if hi < zb else zb
+        if p == za and q == zb:
+            for f in range(4):
+                tmpz[m, f] = fz[e, f]
+        else:
+            _put_gap(tmpz, tmpid, m, p, q, z, za0, npair, -1)
+        tmpid[m] = -1
+        m += 1
+        if hi < zb:  # the part above
+            _put_gap(tmpz, tmpid, m, hi, zb, z, za0, npair, fid[e])
+            m += 1
+    return m
+
+
+@njit
+def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
+    """``msm.fitting._park_buried`` on the columns: balls that each add at most ``each`` of IoU,
+    least first (the lowest index at a tie), moved to the centre of the ball reaching deepest
+    around them at half its radius, until ``total`` of IoU in all would be lost.
+
+    The contributions after each move are :meth:`~msm.fitting.methods.ColumnGrid.contributions`'
+    (:func:`column_unique`'s sums: the same gaps, with their ends kept, added in the same order:
+    the same bits).  After a move only the columns the ball left are swept again
+    (:func:`_unique_column`); on those it entered, inside the ball it is parked in, its chord
+    splits the gaps it cuts (:func:`_insert_chord`): the lemon's and orange's ~50 moves at
+    N = 100 swept every column each time.  Returns centres, radii (copies) and how many were
+    parked.
+    """
+    n = radii.shape[0]
+    c = centers.copy()
+    r = radii.copy()
+    parked = np.zeros(n, np.bool_)
+    if n <= 1:
+        return c, r, 0
+    area = h * h
+    vs = _inside_length(start, z) * area
+    nc = nx * ny
+    sc = _unique_scratch(n, ny)
+    lz, ls, uz, us = sc[11], sc[12], sc[13], sc[14]
+    rg, rgi, rid, rcol, rz = sc[15], sc[16], sc[17], sc[18], sc[19]
+    # every column's gaps (length, part inside, ends) and sole balls: column k's are
+    # fz, fid[cofs[k]:cofs[k] + ccnt[k]], with room for ccap[k] (SLACK more than at first)
+    SLACK = 4
+    ccnt = np.zeros(nc, np.int64)
+    for i in range(nx):
+        m = _unique_row(i, start, z, x0, y0, h, ny, c, r, *sc)
+        for k in range(m):
+            ccnt[i * ny + rcol[k]] += 1
+    cofs = np.zeros(nc, np.int64)
+    ccap = ccnt + SLACK
+    for k in range(1, nc):
+        cofs[k] = cofs[k - 1] + ccap[k - 1]
+    tail = cofs[nc - 1] + ccap[nc - 1]
+    fz = np.empty((tail + tail // 4, 4))
+    fid = np.empty(tail + tail // 4, np.int64)
+    for i in range(nx):  # the sweep again, its gaps into their columns
+        m = _unique_row(i, start, z, x0, y0, h, ny, c, r, *sc)
+        q = 0
+        while q < m:
+            k = i * ny + rcol[q]
+            a0 = cofs[k]
+            for e in range(ccnt[k]):
+                fz[a0 + e, 0] = rg[q + e]
+                fz[a0 + e, 1] = rgi[q + e]
+                fz[a0 + e, 2] = rz[q + e, 0]
+                fz[a0 + e, 3] = rz[q + e, 1]
+                fid[a0 + e] = rid[q + e]
+            q += ccnt[k]
+    uu = np.empty(n)
+    ui = np.empty(n)
+    con = np.empty(n)
+    left = np.zeros(nc, np.bool_)
+    rlist = np.empty(n, np.int64)
+    rq0 = np.empty(n)
+    ra = np.empty(n, np.int64)
+    rb = np.empty(n, np.int64)
+    tmpz = np.empty((2 * n + 2, 4))
+    tmpid = np.empty(2 * n + 2, np.int64)
+    lost = 0.0
+    while True:
+        vu = 0.0
+        vi = 0.0
+        uu[:] = 0.0
+        ui[:] = 0.0
+        for k in range(nc):  # column_unique's sums, in its order
+            a0 = cofs[k]
+            for e in range(a0, a0 + ccnt[k]):
+                vu += fz[e, 0]
+                vi += fz[e, 1]
+                t = fid[e]
+                if t >= 0:
+                    uu[t] += fz[e, 0]
+                    ui[t] += fz[e, 1]
+        vu *= area
+        vi *= area
+        base = vi / (vs + vu - vi)
+        for t in range(n):  # ColumnGrid.contributions' expression, term by term
+            uua = uu[t] * area
+            uia = ui[t] * area
+            con[t] = base - (vi - uia) / (vs + vu - uua - vi + uia)
+        s = -1
+        for t in range(n):
+            if con[t] <= each and not parked[t] and (s < 0 or con[t] < con[s]):
+                s = t
+        if s < 0:
+            break
+        lost += con[s] if not (0.0 > con[s]) else 0.0
+        if lost > total:
+            break
+        j = -1
+        best = 0.0
+        for t in range(n):
+            if t == s:
+                continue
+            dx = c[t, 0] - c[s, 0]
+            dy = c[t, 1] - c[s, 1]
+            dz = c[t, 2] - c[s, 2]
+            reach = r[t] - np.sqrt(dx * dx + dy * dy + dz * dz)
+            if j < 0 or reach > best:
+                j = t
+                best = reach
+        left[:] = False
+        for i in range(nx):  # the columns the ball leaves
+            _mark_columns(left, i, x0 + i * h, y0, h, ny, c[s, 0], c[s, 1], r[s])
+        c[s, 0] = c[j, 0]
+        c[s, 1] = c[j, 1]
+        c[s, 2] = c[j, 2]
+        r[s] = 0.5 * r[j]
+        parked[s] = True
+        for i in range(nx):
+            px = x0 + i * h
+            dx = px - c[s, 0]
+            q0 = r[s] * r[s] - dx * dx
+            ia = 0
+            ib = -1
+            if q0 > 0.0:  # the columns it enters (_unique_row's first and last)
+                w = np.sqrt(q0)
+                ia = max(0, int(np.floor((c[s, 1] - w - y0) / h)))
+                ib = min(ny - 1, int(np.ceil((c[s, 1] + w - y0) / h)))
+            nr = -1
+            for jj in range(ny):
+                k = i * ny + jj
+                if left[k]:  # swept afresh
+                    if nr < 0:
+                        nr = _row_balls(px, y0, h, ny, c, r, rlist, rq0, ra, rb)
+                    m2 = _unique_column(i, jj, start, z, y0, h, ny, c, rlist, rq0, ra, rb, nr, lz, ls, uz, us,
+                                        rg, rgi, rid, rcol, rz, 0)
+                    fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, m2)
+                    a0 = cofs[k]
+                    for e in range(m2):
+                        fz[a0 + e, 0] = rg[e]
+                        fz[a0 + e, 1] = rgi[e]
+                        fz[a0 + e, 2] = rz[e, 0]
+                        fz[a0 + e, 3] = rz[e, 1]
+                        fid[a0 + e] = rid[e]
+                    ccnt[k] = m2
+                elif ia <= jj <= ib:  # its chord cuts the gaps of the ball it is parked in
+                    dy = (y0 + jj * h) - c[s, 1]
+                    d2 = q0 - dy * dy
+                    hv = np.sqrt(d2) if d2 > 0.0 else 0.0
+                    if not hv > 0.0:
+                        continue
+                    lo = c[s, 2] + -1.0 * hv
+                    hi = c[s, 2] + 1.0 * hv
+                    za0 = start[k]
+                    m2 = _insert_chord(fz, fid, cofs[k], ccnt[k], lo, hi, z, za0, (start[k + 1] - za0) // 2,
+                                       tmpz, tmpid)
+                    fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, m2)
+                    a0 = cofs[k]
+                    for e in range(m2):
+                        for f in range(4):
+                            fz[a0 + e, f] = tmpz[e, f]
+                        fid[a0 + e] = tmpid[e]
+                    ccnt[k] = m2
+    npk = 0
+    for t in range(n):
+        npk += parked[t]
+    return c, r, npk
 
 
 @njit
