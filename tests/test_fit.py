@@ -862,7 +862,7 @@ def test_parking_kernel_is_the_python_loop_bit_for_bit(seed):
     np.testing.assert_array_equal(cw, cw0)
     np.testing.assert_array_equal(rw, rw0)
     # column_unique from its shared row sweep: the IoU it implies is column_overlap's
-    vs, vu, vi, uu, ui = K.column_unique(cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny, cw, rw)
+    vs, vu, vi, _, _ = K.column_unique(cg.start, cg.z, cg.x0, cg.y0, cg.h, cg.nx, cg.ny, cw, rw)
     assert vi / (vs + vu - vi) == pytest.approx(cg.iou(cw, rw), abs=1e-12)
 
 

@@ -1059,7 +1059,7 @@ def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, f
             for i in range(m4):
                 xn[i] = x[i] + t * d[i]
             for i in range(3 * n, m4):
-                if xn[i] < rmin:
+                if xn[i] < rmin:  # noqa: PLR1730 (np.maximum's: a NaN stays)
                     xn[i] = rmin
             if _on_grid(xn, n, x0, y0, xmax, ymax):
                 fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free)
@@ -1454,7 +1454,7 @@ def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair, tmpz, tmpid):
             _put_gap(tmpz, tmpid, m, za, lo, z, za0, npair, fid[e])
             m += 1
             p = lo
-        q = hi if hi < zb else zb
+        q = hi if hi < zb else zb  # noqa: FURB136 (the tests spelt out, as the split below)
         if p == za and q == zb:
             for f in range(4):
                 tmpz[m, f] = fz[e, f]
