@@ -25,6 +25,22 @@ near N = 100" without figures), and no stored peer figure reaches msm's IoU
 at any N, so the target is msm's IoU (above every stored peer IoU) within
 the slowest peer time the issue gives at N = 100, 3 CPU s.
 
+Session 8 figures (built kernels on both sides, this branch and main 4b0c546 alternated run by
+run, two sittings of three runs, load 2.3-3.9; the same spheres and report values bit for bit in
+the 20 scan fits at N = 5-100, JIT and built): N = 100 medians apple 3.67 / 2.88, lemon 2.88 / 2.32,
+orange 2.95 / 2.41, strawberry 2.81 / 2.28 CPU s (main 4.04 / 3.54, 3.30 / 2.53, 3.34 / 2.95, 3.16 /
+2.73; summed 0.89x and 0.84x), single runs 2.06-3.69 (main 2.42-4.25): every run under 3 s is not
+met at this load.  What changed: the exact-IoU refinement's L-BFGS loop is one kernel
+(column_refine; the same steps, its dot products BLAS ddot as numpy's @), which takes the Python
+loop's 0.12 CPU s out of the apple's six N = 100 refinements (1.79 against 1.91, JIT both, load
+3.1): those are now nearly all column_iou_grad; the parking is one kernel (park_buried) that after
+each move sweeps again only the columns the ball left and splits, on those it entered, the gaps
+of the ball it is parked in (0.31-0.35 against 0.48-0.61 CPU s on the orange's N = 100 parking;
+its cost now the re-sum of ~465,000 kept gaps a move, in column_unique's order, and the split
+columns, ~2,900 a move inside the big balls).  Left: the apple's N = 100 time is the 681 exact-IoU
+gradients (~1.7 CPU s at load 3) and the soft loss (~0.5); only a cheaper gradient or fewer steps
+(which so far cost IoU) would bring its every run under 3 s on a busy machine.
+
 Session 7 figures (JIT on both sides, this branch and main c48745c alternated run by run, two
 sittings of three runs, load 4.7-6.6 and 3.7-4.2; the same spheres and report values bit for bit in
 the 20 scan fits at N = 5-100; README table): N = 100 medians of 6 runs 2.60 to 3.26 CPU s (main 2.69
