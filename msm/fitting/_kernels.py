@@ -1435,37 +1435,49 @@ def _put_gap(fz, fid, e, za, zb, z, a0, npair, t):
 
 
 @njit
-def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair, tmpz, tmpid):
-    """A chord ``[lo, hi]`` inside the union's gaps ``fz[a0:a0 + cnt]`` (a ball within another):
-    the gaps it cuts split at its ends, those within it covered twice (no sole ball); the gaps
-    a fresh sweep (:func:`_column_gaps`) finds, into ``tmpz``, ``tmpid``; returns how many."""
-    m = 0
-    for e in range(a0, a0 + cnt):
+def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair):
+    """A chord ``[lo, hi]`` inside the union's gaps ``fz[a0:a0 + cnt]`` (a ball within another),
+    in place (room for two more gaps after them): the gaps it cuts split at its ends, those
+    within it covered twice (no sole ball); the gaps a fresh sweep (:func:`_column_gaps`) finds.
+    Returns how many."""
+    e1 = a0
+    while e1 < a0 + cnt and fz[e1, 3] <= lo:  # the gaps below the chord (or ending at it) stay
+        e1 += 1
+    e2 = a0 + cnt - 1
+    while e2 >= e1 and fz[e2, 2] >= hi:  # and those above
+        e2 -= 1
+    if e2 < e1:
+        return cnt
+    below = fz[e1, 2] < lo
+    above = fz[e2, 3] > hi
+    extra = (1 if below else 0) + (1 if above else 0)
+    if extra > 0:  # the gaps above the chord move up
+        for e in range(a0 + cnt - 1, e2, -1):
+            for f in range(4):
+                fz[e + extra, f] = fz[e, f]
+            fid[e + extra] = fid[e]
+    sh = 1 if below else 0
+    za_top = fz[e2, 3]
+    id_top = fid[e2]
+    za_bot = fz[e1, 2]
+    id_bot = fid[e1]
+    for e in range(e2, e1 - 1, -1):  # the gaps the chord covers (cut at its ends), from the top
         za = fz[e, 2]
         zb = fz[e, 3]
-        if zb <= lo or za >= hi:  # outside the chord (a gap ending at an end of it: kept whole)
-            for f in range(4):
-                tmpz[m, f] = fz[e, f]
-            tmpid[m] = fid[e]
-            m += 1
-            continue
-        p = za
-        if za < lo:  # the part below
-            _put_gap(tmpz, tmpid, m, za, lo, z, za0, npair, fid[e])
-            m += 1
-            p = lo
+        p = lo if za < lo else za
         q = hi if hi < zb else zb  # noqa: FURB136 (the tests spelt out, as the split below)
         if p == za and q == zb:
-            for f in range(4):
-                tmpz[m, f] = fz[e, f]
+            if sh:
+                for f in range(4):
+                    fz[e + sh, f] = fz[e, f]
         else:
-            _put_gap(tmpz, tmpid, m, p, q, z, za0, npair, -1)
-        tmpid[m] = -1
-        m += 1
-        if hi < zb:  # the part above
-            _put_gap(tmpz, tmpid, m, hi, zb, z, za0, npair, fid[e])
-            m += 1
-    return m
+            _put_gap(fz, fid, e + sh, p, q, z, za0, npair, -1)
+        fid[e + sh] = -1
+    if above:
+        _put_gap(fz, fid, e2 + sh + 1, hi, za_top, z, za0, npair, id_top)
+    if below:
+        _put_gap(fz, fid, e1, za_bot, lo, z, za0, npair, id_bot)
+    return cnt + extra
 
 
 @njit
@@ -1478,9 +1490,10 @@ def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
     (:func:`column_unique`'s sums: the same gaps, with their ends kept, added in the same order:
     the same bits).  After a move only the columns the ball left are swept again
     (:func:`_unique_column`); on those it entered, inside the ball it is parked in, its chord
-    splits the gaps it cuts (:func:`_insert_chord`): the lemon's and orange's ~50 moves at
-    N = 100 swept every column each time.  Returns centres, radii (copies) and how many were
-    parked.
+    splits the gaps it cuts (:func:`_insert_chord`, in place), and the sums start again from
+    those before the first row the move touched (kept row by row): the lemon's and orange's ~50
+    moves at N = 100 swept every column each time (the orange's parking 0.25-0.34 against
+    0.49-0.61 CPU s, JIT both ways, load 3.4).  Returns centres, radii (copies) and how many were parked.
     """
     n = radii.shape[0]
     c = centers.copy()
@@ -1530,23 +1543,36 @@ def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
     rq0 = np.empty(n)
     ra = np.empty(n, np.int64)
     rb = np.empty(n, np.int64)
-    tmpz = np.empty((2 * n + 2, 4))
-    tmpid = np.empty(2 * n + 2, np.int64)
     lost = 0.0
+    # the sums as they stood before each row (the rows before the first a move touched add the
+    # same gaps again: their sums are kept)
+    # (row nx: after the last; a move that touches no column, a ball between them, starts there)
+    ck_v = np.zeros((nx + 1, 2))
+    ck_u = np.zeros((nx + 1, 2, n))
+    first = 0
     while True:
-        vu = 0.0
-        vi = 0.0
-        uu[:] = 0.0
-        ui[:] = 0.0
-        for k in range(nc):  # column_unique's sums, in its order
-            a0 = cofs[k]
-            for e in range(a0, a0 + ccnt[k]):
-                vu += fz[e, 0]
-                vi += fz[e, 1]
-                t = fid[e]
-                if t >= 0:
-                    uu[t] += fz[e, 0]
-                    ui[t] += fz[e, 1]
+        vu = ck_v[first, 0]
+        vi = ck_v[first, 1]
+        uu[:] = ck_u[first, 0]
+        ui[:] = ck_u[first, 1]
+        for i in range(first, nx):  # column_unique's sums, in its order
+            ck_v[i, 0] = vu
+            ck_v[i, 1] = vi
+            ck_u[i, 0] = uu
+            ck_u[i, 1] = ui
+            for k in range(i * ny, (i + 1) * ny):
+                a0 = cofs[k]
+                for e in range(a0, a0 + ccnt[k]):
+                    vu += fz[e, 0]
+                    vi += fz[e, 1]
+                    t = fid[e]
+                    if t >= 0:
+                        uu[t] += fz[e, 0]
+                        ui[t] += fz[e, 1]
+        ck_v[nx, 0] = vu
+        ck_v[nx, 1] = vi
+        ck_u[nx, 0] = uu
+        ck_u[nx, 1] = ui
         vu *= area
         vi *= area
         base = vi / (vs + vu - vi)
@@ -1576,8 +1602,10 @@ def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
                 j = t
                 best = reach
         left[:] = False
+        first = nx
         for i in range(nx):  # the columns the ball leaves
-            _mark_columns(left, i, x0 + i * h, y0, h, ny, c[s, 0], c[s, 1], r[s])
+            if _mark_columns(left, i, x0 + i * h, y0, h, ny, c[s, 0], c[s, 1], r[s]):
+                first = min(first, i)
         c[s, 0] = c[j, 0]
         c[s, 1] = c[j, 1]
         c[s, 2] = c[j, 2]
@@ -1619,15 +1647,16 @@ def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
                     lo = c[s, 2] + -1.0 * hv
                     hi = c[s, 2] + 1.0 * hv
                     za0 = start[k]
-                    m2 = _insert_chord(fz, fid, cofs[k], ccnt[k], lo, hi, z, za0, (start[k + 1] - za0) // 2,
-                                       tmpz, tmpid)
-                    fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, m2)
-                    a0 = cofs[k]
-                    for e in range(m2):
-                        for f in range(4):
-                            fz[a0 + e, f] = tmpz[e, f]
-                        fid[a0 + e] = tmpid[e]
-                    ccnt[k] = m2
+                    if ccnt[k] + 2 > ccap[k]:  # room for two more gaps: the column moves, with its gaps
+                        a0 = cofs[k]
+                        fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, ccnt[k] + 2)
+                        b0 = cofs[k]
+                        for e in range(ccnt[k]):
+                            for f in range(4):
+                                fz[b0 + e, f] = fz[a0 + e, f]
+                            fid[b0 + e] = fid[a0 + e]
+                    ccnt[k] = _insert_chord(fz, fid, cofs[k], ccnt[k], lo, hi, z, za0, (start[k + 1] - za0) // 2)
+                    first = min(first, i)
     npk = 0
     for t in range(n):
         npk += parked[t]
