@@ -1464,7 +1464,7 @@ def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair):
     for e in range(e2, e1 - 1, -1):  # the gaps the chord covers (cut at its ends), from the top
         za = fz[e, 2]
         zb = fz[e, 3]
-        p = lo if za < lo else za
+        p = lo if za < lo else za  # noqa: FURB136 (as the test below)
         q = hi if hi < zb else zb  # noqa: FURB136 (the tests spelt out, as the split below)
         if p == za and q == zb:
             if sh:
