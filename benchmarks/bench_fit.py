@@ -29,15 +29,18 @@ Session 8 figures (built kernels on both sides, this branch and main 4b0c546 alt
 run, two sittings of three runs, load 2.3-3.9; the same spheres and report values bit for bit in
 the 20 scan fits at N = 5-100, JIT and built): N = 100 medians apple 3.67 / 2.88, lemon 2.88 / 2.32,
 orange 2.95 / 2.41, strawberry 2.81 / 2.28 CPU s (main 4.04 / 3.54, 3.30 / 2.53, 3.34 / 2.95, 3.16 /
-2.73; summed 0.89x and 0.84x), single runs 2.06-3.69 (main 2.42-4.25): every run under 3 s is not
-met at this load.  What changed: the exact-IoU refinement's L-BFGS loop is one kernel
+2.73; summed 0.89x and 0.84x), single runs 2.06-3.69 (main 2.42-4.25); a third sitting with the
+final parking (main first, load 2.7-4.0): 2.84 / 2.25 / 2.20 / 2.00 (main 3.65 / 2.29 / 2.50 / 2.31;
+0.86x), runs 1.82-3.15 (main 2.14-3.76), N = 50 worst 2.02, N <= 20 worst 0.82: every run under 3 s
+is not met at this load (11 of 12, the apple 3.15 once).  What changed: the exact-IoU refinement's L-BFGS loop is one kernel
 (column_refine; the same steps, its dot products BLAS ddot as numpy's @), which takes the Python
 loop's 0.12 CPU s out of the apple's six N = 100 refinements (1.79 against 1.91, JIT both, load
 3.1): those are now nearly all column_iou_grad; the parking is one kernel (park_buried) that after
 each move sweeps again only the columns the ball left and splits, on those it entered, the gaps
-of the ball it is parked in (0.31-0.35 against 0.48-0.61 CPU s on the orange's N = 100 parking;
-its cost now the re-sum of ~465,000 kept gaps a move, in column_unique's order, and the split
-columns, ~2,900 a move inside the big balls).  Left: the apple's N = 100 time is the 681 exact-IoU
+of the ball it is parked in, in place, and sums again from the first row a move touched (0.25-0.34
+against 0.49-0.61 CPU s on the orange's N = 100 parking; its cost now the re-sum of the kept gaps,
+~465,000 at first, in column_unique's order, from that row on, and the split columns, ~2,900 a
+move inside the big balls).  Left: the apple's N = 100 time is the 681 exact-IoU
 gradients (~1.7 CPU s at load 3) and the soft loss (~0.5); only a cheaper gradient or fewer steps
 (which so far cost IoU) would bring its every run under 3 s on a busy machine.
 
