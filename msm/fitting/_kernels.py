@@ -892,6 +892,13 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     gu, gi : (n, 4) float
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
+    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim)
+
+
+@njit
+def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
+    """:func:`column_iou_grad`'s body (called from Python through that kernel, from numba here: a
+    kernel built ahead of time is not a dispatcher another kernel can call)."""
     n = radii.shape[0]
     boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
                                                                               rim)
@@ -954,6 +961,138 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     return vs * area, vu * area, vi * area, gu * area, gi * area
 
 
+@njit
+def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free):
+    """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)`` (times
+    ``move`` where ``free``), as :meth:`msm.fitting.methods.ColumnGrid.value_and_grad` computes
+    them from :func:`column_iou_grad` (the same operations in the same order: the same bits)."""
+    c = x[: 3 * n].reshape((n, 3))
+    r = x[3 * n:].copy()
+    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim)
+    d = vs + vu - vi
+    su = vs + vu
+    dd = d * d
+    g = np.empty(4 * n)
+    for s in range(n):
+        for k in range(3):
+            g[3 * s + k] = -((gi[s, k] * su - vi * gu[s, k]) / dd)
+        g[3 * n + s] = -((gi[s, 3] * su - vi * gu[s, 3]) / dd)
+    if free:
+        for k in range(4 * n):
+            g[k] = g[k] * move[k]
+    return -vi / d, g
+
+
+@njit
+def _on_grid(x, n, x0, y0, xmax, ymax):
+    """Whether every ball of packed ``x`` has its footprint on the columns (ColumnGrid.fits)."""
+    for s in range(n):
+        cx = x[3 * s]
+        cy = x[3 * s + 1]
+        r = x[3 * n + s]
+        if not (cx - r >= x0 and cy - r >= y0 and cx + r <= xmax and cy + r <= ymax):
+            return False
+    return True
+
+
+@njit
+def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, ftol, move, free, step0):
+    """L-BFGS with Armijo backtracking on minus the column IoU (:func:`column_iou_grad`), the loop
+    of :meth:`msm.fitting.methods.ColumnGrid.refine` (see there) in one kernel: the same steps,
+    products and tests in the same order, the dot products BLAS's ``ddot`` as numpy's ``@`` (the
+    same bits), so that the Python loop's 0.3 to 0.5 CPU s of an N = 100 fit (the two-loop
+    recursion over up to 50 pairs a step, numpy calls) goes.
+
+    ``x``: packed ``(centres.ravel(), radii)`` on the grid, radii at least ``rmin`` (not
+    modified); ``move``: 1 for the coordinates that move, 0 for those held (used where
+    ``free``); ``step0``: the first step's length.  Returns the last ``x`` and its value (minus
+    the IoU, smoothed where ``rim > 0``).
+    """
+    m4 = 4 * n
+    xmax = x0 + (nx - 1) * h
+    ymax = y0 + (ny - 1) * h
+    x = x.copy()
+    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free)
+    S = np.empty((memory + 1, m4))
+    Y = np.empty((memory + 1, m4))
+    YS = np.empty(memory + 1)
+    alpha = np.empty(memory + 1)
+    head = 0  # the oldest pair's row; rows head, head + 1, ... (mod memory + 1) oldest to newest
+    npair = 0
+    q = np.empty(m4)
+    d = np.empty(m4)
+    xn = np.empty(m4)
+    stall = 0
+    for _ in range(iters):
+        q[:] = g  # the two-loop recursion
+        for k in range(npair - 1, -1, -1):
+            row = (head + k) % (memory + 1)
+            a = np.dot(S[row], q) / YS[row]
+            alpha[k] = a
+            for i in range(m4):
+                q[i] -= a * Y[row, i]
+        if npair > 0:
+            row = (head + npair - 1) % (memory + 1)
+            sc = np.dot(S[row], Y[row]) / np.dot(Y[row], Y[row])
+        else:
+            sc = step0 / (np.abs(g).max() + 1e-300)
+        for i in range(m4):
+            q[i] *= sc
+        for k in range(npair):
+            row = (head + k) % (memory + 1)
+            b = alpha[k] - np.dot(Y[row], q) / YS[row]
+            for i in range(m4):
+                q[i] += b * S[row, i]
+        for i in range(m4):
+            d[i] = -q[i]
+        gd = np.dot(g, d)
+        if gd >= 0.0:
+            npair = 0
+            head = 0
+            gmax = np.abs(g).max() + 1e-300
+            for i in range(m4):
+                d[i] = -g[i] * step0 / gmax
+            gd = np.dot(g, d)
+        t = 1.0
+        found = False
+        for _try in range(12):
+            for i in range(m4):
+                xn[i] = x[i] + t * d[i]
+            for i in range(3 * n, m4):
+                if xn[i] < rmin:  # noqa: PLR1730 (np.maximum's: a NaN stays)
+                    xn[i] = rmin
+            if _on_grid(xn, n, x0, y0, xmax, ymax):
+                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free)
+                if fn <= f + 1e-4 * t * gd:
+                    found = True
+                    break
+            t *= 0.3
+        if not found:
+            if npair == 0:
+                break
+            npair = 0
+            head = 0
+            continue
+        row = (head + npair) % (memory + 1)
+        for i in range(m4):
+            S[row, i] = xn[i] - x[i]
+            Y[row, i] = gn[i] - g[i]
+        sy = np.dot(S[row], Y[row])
+        if sy > 1e-12 * np.sqrt(np.dot(S[row], S[row])) * np.sqrt(np.dot(Y[row], Y[row])):
+            YS[row] = np.dot(Y[row], S[row])
+            npair += 1
+            if npair > memory:
+                head = (head + 1) % (memory + 1)
+                npair -= 1
+        stall = stall + 1 if f - fn < ftol * abs(f) else 0
+        x[:] = xn
+        f = fn
+        g = gn
+        if stall >= 5:
+            break
+    return x, f
+
+
 @njit(inline="always")
 def _keep_open(order, jb, j, na):
     """Drop from ``order[:na]`` the balls whose last column ``jb`` is before column ``j`` (in
@@ -980,6 +1119,184 @@ def _resort(order, keys, rcz, hv, sign, na):
             m -= 1
         keys[m] = zz
         order[m] = t
+
+
+@njit(inline="always")
+def _column_gaps(start, z, c, j, lz, ls, uz, us, ml, mu, rg, rgi, rid, rcol, rz, m):
+    """Column ``c``'s sweep over its chords' ends in order (lower ``lz[:ml]``, upper ``uz[:mu]``,
+    the balls' ids ``ls``, ``us``): its gaps of positive length from ``m`` on (length, part
+    inside the shape, the sole ball covering it or -1, and ``j``); returns the new ``m``."""
+    lz[ml] = np.inf
+    a0 = start[c]
+    npair = (start[c + 1] - a0) // 2
+    a = 0
+    b = 0
+    count = 0
+    ids = 0
+    za = 0.0
+    for q in range(2 * mu):  # the ends merged upwards (lower first at a tie), the gaps below each
+        lower = lz[a] <= uz[b]
+        zb = lz[a] if lower else uz[b]
+        gap = zb - za
+        if (count > 0) & (gap > 0.0):
+            inside = 0.0
+            for p in range(npair):
+                inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+            rg[m] = gap
+            rgi[m] = inside
+            rid[m] = ids if count == 1 else -1
+            rcol[m] = j
+            rz[m, 0] = za
+            rz[m, 1] = zb
+            m += 1
+        la = ls[a]
+        ub = us[b]
+        count += 1 if lower else -1
+        ids += la if lower else -ub
+        a += 1 if lower else 0
+        b += 0 if lower else 1
+        za = zb
+    return m
+
+
+@njit
+def _unique_column(i, j, start, z, y0, h, ny, centers, rlist, rq0, ra, rb, nr, lz, ls, uz, us, rg, rgi, rid, rcol, rz,
+                   m):
+    """Column ``(i, j)``'s gaps as :func:`_unique_row` finds them (the same chords, ends and
+    tests; its ends sorted afresh: the order of ends at one height changes no gap), from the
+    balls that reach row ``i`` (:func:`_row_balls`); returns the new ``m``."""
+    py = y0 + j * h
+    ml = 0
+    for k in range(nr):
+        if j < ra[k] or j > rb[k]:
+            continue
+        s = rlist[k]
+        dy = py - centers[s, 1]
+        d2 = rq0[k] - dy * dy
+        hv = np.sqrt(d2) if d2 > 0.0 else 0.0
+        if not hv > 0.0:
+            continue
+        lo = centers[s, 2] + -1.0 * hv
+        hi = centers[s, 2] + 1.0 * hv
+        q = ml  # insertion by end (ids with them)
+        while q > 0 and lz[q - 1] > lo:
+            lz[q] = lz[q - 1]
+            ls[q] = ls[q - 1]
+            q -= 1
+        lz[q] = lo
+        ls[q] = s
+        q = ml
+        while q > 0 and uz[q - 1] > hi:
+            uz[q] = uz[q - 1]
+            us[q] = us[q - 1]
+            q -= 1
+        uz[q] = hi
+        us[q] = s
+        ml += 1
+    if ml == 0:
+        return m
+    return _column_gaps(start, z, i * ny + j, j, lz, ls, uz, us, ml, ml, rg, rgi, rid, rcol, rz, m)
+
+
+@njit
+def _unique_scratch(n, ny):
+    """:func:`_unique_row`'s work arrays for ``n`` balls and ``ny`` columns a row, and its gap
+    records (at most two gaps a ball and column)."""
+    nb = max(n, 1)
+    # per ball over the row (index t): id, centre y and z, r^2 - dx^2, first and last column
+    rs = np.empty(nb, np.int64)
+    rcy = np.empty(nb)
+    rcz = np.empty(nb)
+    q0s = np.empty(nb)
+    ja = np.empty(nb, np.int64)
+    jb = np.empty(nb, np.int64)
+    hv = np.empty(nb)  # the half chord on the current column
+    al = np.empty(nb, np.int64)  # the active balls by lower end, and those ends
+    lk = np.empty(nb)
+    au = np.empty(nb, np.int64)  # by upper end
+    uk = np.empty(nb)
+    lz = np.empty(nb + 1)  # the column's chords' ends in order (ids), with a sentinel lower end
+    ls = np.empty(nb + 1, np.int64)
+    uz = np.empty(nb + 1)
+    us = np.empty(nb + 1, np.int64)
+    rg = np.empty(2 * nb * ny)  # the row's gaps of positive length: length, part inside, sole ball or -1
+    rgi = np.empty(2 * nb * ny)
+    rid = np.empty(2 * nb * ny, np.int64)
+    rcol = np.empty(2 * nb * ny, np.int64)
+    rz = np.empty((2 * nb * ny, 2))  # and its ends
+    return rs, rcy, rcz, q0s, ja, jb, hv, al, lk, au, uk, lz, ls, uz, us, rg, rgi, rid, rcol, rz
+
+
+@njit
+def _unique_row(i, start, z, x0, y0, h, ny, centers, radii, rs, rcy, rcz, q0s, ja, jb, hv, al, lk, au, uk, lz, ls,
+                uz, us, rg, rgi, rid, rcol, rz):
+    """Row ``i`` of :func:`column_unique`'s sweep: its gaps of positive length, column by column
+    upwards, into ``rg`` (length), ``rgi`` (part inside the shape), ``rid`` (the sole ball over
+    the gap, or -1 where several are), ``rcol`` (the column) and ``rz`` (its ends); returns how many (what :func:`column_unique` and
+    :func:`park_buried` sum, in this order)."""
+    n = radii.shape[0]
+    px = x0 + i * h
+    nr = 0
+    m = 0
+    for s in range(n):
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
+            continue
+        w = np.sqrt(q0)
+        a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
+        b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
+        if b < a:
+            continue
+        rs[nr] = s
+        rcy[nr] = centers[s, 1]
+        rcz[nr] = centers[s, 2]
+        q0s[nr] = q0
+        ja[nr] = a
+        jb[nr] = b
+        nr += 1
+    if nr == 0:
+        return 0
+    enter = np.argsort(ja[:nr])
+    ne = 0
+    na = 0
+    for j in range(ny):
+        if na > 0:  # the balls whose columns ended leave both orders
+            _keep_open(al, jb, j, na)
+            na = _keep_open(au, jb, j, na)
+        while ne < nr and ja[enter[ne]] == j:
+            al[na] = enter[ne]
+            au[na] = enter[ne]
+            na += 1
+            ne += 1
+        if na == 0:
+            if ne >= nr:
+                break
+            continue
+        py = y0 + j * h
+        for k in range(na):
+            t = al[k]
+            dy = py - rcy[t]
+            d2 = q0s[t] - dy * dy
+            hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
+        _resort(al, lk, rcz, hv, -1.0, na)  # insertion sorts from the last column's orders
+        _resort(au, uk, rcz, hv, 1.0, na)
+        ml = 0  # the chords the column cuts (half > 0)
+        for k in range(na):
+            t = al[k]
+            lz[ml] = lk[k]
+            ls[ml] = rs[t]
+            ml += hv[t] > 0.0
+        mu = 0
+        for k in range(na):
+            t = au[k]
+            uz[mu] = uk[k]
+            us[mu] = rs[t]
+            mu += hv[t] > 0.0
+        if mu == 0:
+            continue
+        m = _column_gaps(start, z, i * ny + j, j, lz, ls, uz, us, ml, mu, rg, rgi, rid, rcol, rz, m)
+    return m
 
 
 @njit
@@ -1015,121 +1332,335 @@ def column_unique(start, z, x0, y0, h, nx, ny, centers, radii):
     vs, vu, vi : float;  uu, ui : (n,) float (unit^3)
     """
     n = radii.shape[0]
-    nb = max(n, 1)
     uu = np.zeros(n)
     ui = np.zeros(n)
     vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
-    # per ball over the row (index t): id, centre y and z, r^2 - dx^2, first and last column
-    rs = np.empty(nb, np.int64)
-    rcy = np.empty(nb)
-    rcz = np.empty(nb)
-    q0s = np.empty(nb)
-    ja = np.empty(nb, np.int64)
-    jb = np.empty(nb, np.int64)
-    hv = np.empty(nb)  # the half chord on the current column
-    al = np.empty(nb, np.int64)  # the active balls by lower end, and those ends
-    lk = np.empty(nb)
-    au = np.empty(nb, np.int64)  # by upper end
-    uk = np.empty(nb)
-    lz = np.empty(nb + 1)  # the column's chords' ends in order (ids), with a sentinel lower end
-    ls = np.empty(nb + 1, np.int64)
-    uz = np.empty(nb + 1)
-    us = np.empty(nb + 1, np.int64)
+    sc = _unique_scratch(n, ny)
+    rg, rgi, rid = sc[15], sc[16], sc[17]
     for i in range(nx):
-        px = x0 + i * h
-        nr = 0
-        for s in range(n):
-            dx = px - centers[s, 0]
-            q0 = radii[s] * radii[s] - dx * dx
-            if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
-                continue
-            w = np.sqrt(q0)
-            a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
-            b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
-            if b < a:
-                continue
-            rs[nr] = s
-            rcy[nr] = centers[s, 1]
-            rcz[nr] = centers[s, 2]
-            q0s[nr] = q0
-            ja[nr] = a
-            jb[nr] = b
-            nr += 1
-        if nr == 0:
-            continue
-        enter = np.argsort(ja[:nr])
-        ne = 0
-        na = 0
-        for j in range(ny):
-            if na > 0:  # the balls whose columns ended leave both orders
-                _keep_open(al, jb, j, na)
-                na = _keep_open(au, jb, j, na)
-            while ne < nr and ja[enter[ne]] == j:
-                al[na] = enter[ne]
-                au[na] = enter[ne]
-                na += 1
-                ne += 1
-            if na == 0:
-                if ne >= nr:
-                    break
-                continue
-            py = y0 + j * h
-            for k in range(na):
-                t = al[k]
-                dy = py - rcy[t]
-                d2 = q0s[t] - dy * dy
-                hv[t] = np.sqrt(d2) if d2 > 0.0 else 0.0
-            _resort(al, lk, rcz, hv, -1.0, na)  # insertion sorts from the last column's orders
-            _resort(au, uk, rcz, hv, 1.0, na)
-            ml = 0  # the chords the column cuts (half > 0)
-            for k in range(na):
-                t = al[k]
-                lz[ml] = lk[k]
-                ls[ml] = rs[t]
-                ml += hv[t] > 0.0
-            mu = 0
-            for k in range(na):
-                t = au[k]
-                uz[mu] = uk[k]
-                us[mu] = rs[t]
-                mu += hv[t] > 0.0
-            if mu == 0:
-                continue
-            lz[ml] = np.inf
-            c = i * ny + j
-            a0 = start[c]
-            npair = (start[c + 1] - a0) // 2
-            a = 0
-            b = 0
-            count = 0
-            ids = 0
-            za = 0.0
-            for q in range(2 * mu):  # the ends merged upwards (lower first at a tie), the gaps below each
-                lower = lz[a] <= uz[b]
-                zb = lz[a] if lower else uz[b]
-                gap = zb - za
-                ok = (count > 0) & (gap > 0.0)
-                inside = 0.0
-                for p in range(npair):
-                    inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
-                g = gap if ok else 0.0
-                gi = inside if ok else 0.0
-                vu += g
-                vi += gi
-                if count == 1:
-                    uu[ids] += g
-                    ui[ids] += gi
-                la = ls[a]
-                ub = us[b]
-                count += 1 if lower else -1
-                ids += la if lower else -ub
-                a += 1 if lower else 0
-                b += 0 if lower else 1
-                za = zb
+        m = _unique_row(i, start, z, x0, y0, h, ny, centers, radii, *sc)
+        for k in range(m):  # vu, vi, uu, ui as the sweep added them (its gaps of zero length added 0.0)
+            vu += rg[k]
+            vi += rgi[k]
+            t = rid[k]
+            if t >= 0:
+                uu[t] += rg[k]
+                ui[t] += rgi[k]
     area = h * h
     return vs * area, vu * area, vi * area, uu * area, ui * area
+
+
+@njit
+def _grow(a, m):
+    """``a`` with room for at least ``m`` elements (doubled, the first ones kept)."""
+    if a.shape[0] >= m:
+        return a
+    b = np.empty(max(m, 2 * a.shape[0]), a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+@njit
+def _row_balls(px, y0, h, ny, centers, radii, rlist, rq0, ra, rb):
+    """The balls that take part in the row at ``px``, with their ``r^2 - dx^2`` and first and last
+    columns (:func:`_unique_row`'s tests and values); returns how many."""
+    nr = 0
+    for s in range(radii.shape[0]):
+        dx = px - centers[s, 0]
+        q0 = radii[s] * radii[s] - dx * dx
+        if q0 <= 0.0:
+            continue
+        w = np.sqrt(q0)
+        a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
+        b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
+        if b < a:
+            continue
+        rlist[nr] = s
+        rq0[nr] = q0
+        ra[nr] = a
+        rb[nr] = b
+        nr += 1
+    return nr
+
+
+@njit
+def _mark_columns(dirty, i, px, y0, h, ny, cx, cy, r):
+    """Mark in ``dirty`` the columns of row ``i`` a ball of centre ``(cx, cy)`` and radius ``r``
+    is active on in :func:`_unique_row` (its first to last column there); returns whether any."""
+    dx = px - cx
+    q0 = r * r - dx * dx
+    if q0 <= 0.0:
+        return False
+    w = np.sqrt(q0)
+    a = max(0, int(np.floor((cy - w - y0) / h)))
+    b = min(ny - 1, int(np.ceil((cy + w - y0) / h)))
+    for j in range(a, b + 1):
+        dirty[i * ny + j] = True
+    return b >= a
+
+
+@njit
+def _room(cofs, ccap, fz, fid, tail, k, m):
+    """Room for ``m`` gaps in column ``k`` of the gap store of :func:`park_buried` (the caller
+    then writes all of them): where it has less, the column moves to the store's end (the store
+    doubled when full), with room for ``2 m``.  Returns the store and its end."""
+    if m <= ccap[k]:
+        return fz, fid, tail
+    cap = 2 * m
+    if tail + cap > fz.shape[0]:
+        grow = max(tail + cap, 2 * fz.shape[0])
+        nz = np.empty((grow, 4))
+        nid = np.empty(grow, np.int64)
+        nz[:tail] = fz[:tail]
+        nid[:tail] = fid[:tail]
+        fz, fid = nz, nid
+    cofs[k] = tail
+    ccap[k] = cap
+    return fz, fid, tail + cap
+
+
+@njit
+def _put_gap(fz, fid, e, za, zb, z, a0, npair, t):
+    """Gap ``[za, zb]`` as :func:`_column_gaps` records it, at ``e``."""
+    inside = 0.0
+    for p in range(npair):
+        inside += _overlap(z[a0 + 2 * p], z[a0 + 2 * p + 1], za, zb)
+    fz[e, 0] = zb - za
+    fz[e, 1] = inside
+    fz[e, 2] = za
+    fz[e, 3] = zb
+    fid[e] = t
+
+
+@njit
+def _insert_chord(fz, fid, a0, cnt, lo, hi, z, za0, npair):
+    """A chord ``[lo, hi]`` inside the union's gaps ``fz[a0:a0 + cnt]`` (a ball within another),
+    in place (room for two more gaps after them): the gaps it cuts split at its ends, those
+    within it covered twice (no sole ball); the gaps a fresh sweep (:func:`_column_gaps`) finds.
+    Returns how many."""
+    e1 = a0
+    while e1 < a0 + cnt and fz[e1, 3] <= lo:  # the gaps below the chord (or ending at it) stay
+        e1 += 1
+    e2 = a0 + cnt - 1
+    while e2 >= e1 and fz[e2, 2] >= hi:  # and those above
+        e2 -= 1
+    if e2 < e1:
+        return cnt
+    below = fz[e1, 2] < lo
+    above = fz[e2, 3] > hi
+    extra = (1 if below else 0) + (1 if above else 0)
+    if extra > 0:  # the gaps above the chord move up
+        for e in range(a0 + cnt - 1, e2, -1):
+            for f in range(4):
+                fz[e + extra, f] = fz[e, f]
+            fid[e + extra] = fid[e]
+    sh = 1 if below else 0
+    za_top = fz[e2, 3]
+    id_top = fid[e2]
+    za_bot = fz[e1, 2]
+    id_bot = fid[e1]
+    for e in range(e2, e1 - 1, -1):  # the gaps the chord covers (cut at its ends), from the top
+        za = fz[e, 2]
+        zb = fz[e, 3]
+        p = lo if za < lo else za  # noqa: FURB136 (as the test below)
+        q = hi if hi < zb else zb  # noqa: FURB136 (the tests spelt out, as the split below)
+        if p == za and q == zb:
+            if sh:
+                for f in range(4):
+                    fz[e + sh, f] = fz[e, f]
+        else:
+            _put_gap(fz, fid, e + sh, p, q, z, za0, npair, -1)
+        fid[e + sh] = -1
+    if above:
+        _put_gap(fz, fid, e2 + sh + 1, hi, za_top, z, za0, npair, id_top)
+    if below:
+        _put_gap(fz, fid, e1, za_bot, lo, z, za0, npair, id_bot)
+    return cnt + extra
+
+
+@njit
+def park_buried(start, z, x0, y0, h, nx, ny, centers, radii, each, total):
+    """``msm.fitting._park_buried`` on the columns: balls that each add at most ``each`` of IoU,
+    least first (the lowest index at a tie), moved to the centre of the ball reaching deepest
+    around them at half its radius, until ``total`` of IoU in all would be lost.
+
+    The contributions after each move are :meth:`~msm.fitting.methods.ColumnGrid.contributions`'
+    (:func:`column_unique`'s sums: the same gaps, with their ends kept, added in the same order:
+    the same bits).  After a move only the columns the ball left are swept again
+    (:func:`_unique_column`); on those it entered, inside the ball it is parked in, its chord
+    splits the gaps it cuts (:func:`_insert_chord`, in place), and the sums start again from
+    those before the first row the move touched (kept row by row): the lemon's and orange's ~50
+    moves at N = 100 swept every column each time (the orange's parking 0.25-0.34 against
+    0.49-0.61 CPU s, JIT both ways, load 3.4).  Returns centres, radii (copies) and how many were parked.
+    """
+    n = radii.shape[0]
+    c = centers.copy()
+    r = radii.copy()
+    parked = np.zeros(n, np.bool_)
+    if n <= 1:
+        return c, r, 0
+    area = h * h
+    vs = _inside_length(start, z) * area
+    nc = nx * ny
+    sc = _unique_scratch(n, ny)
+    lz, ls, uz, us = sc[11], sc[12], sc[13], sc[14]
+    rg, rgi, rid, rcol, rz = sc[15], sc[16], sc[17], sc[18], sc[19]
+    # every column's gaps (length, part inside, ends) and sole balls: column k's are
+    # fz, fid[cofs[k]:cofs[k] + ccnt[k]], with room for ccap[k] (SLACK more than at first)
+    SLACK = 4
+    ccnt = np.zeros(nc, np.int64)
+    for i in range(nx):
+        m = _unique_row(i, start, z, x0, y0, h, ny, c, r, *sc)
+        for k in range(m):
+            ccnt[i * ny + rcol[k]] += 1
+    cofs = np.zeros(nc, np.int64)
+    ccap = ccnt + SLACK
+    for k in range(1, nc):
+        cofs[k] = cofs[k - 1] + ccap[k - 1]
+    tail = cofs[nc - 1] + ccap[nc - 1]
+    fz = np.empty((tail + tail // 4, 4))
+    fid = np.empty(tail + tail // 4, np.int64)
+    for i in range(nx):  # the sweep again, its gaps into their columns
+        m = _unique_row(i, start, z, x0, y0, h, ny, c, r, *sc)
+        q = 0
+        while q < m:
+            k = i * ny + rcol[q]
+            a0 = cofs[k]
+            for e in range(ccnt[k]):
+                fz[a0 + e, 0] = rg[q + e]
+                fz[a0 + e, 1] = rgi[q + e]
+                fz[a0 + e, 2] = rz[q + e, 0]
+                fz[a0 + e, 3] = rz[q + e, 1]
+                fid[a0 + e] = rid[q + e]
+            q += ccnt[k]
+    uu = np.empty(n)
+    ui = np.empty(n)
+    con = np.empty(n)
+    left = np.zeros(nc, np.bool_)
+    rlist = np.empty(n, np.int64)
+    rq0 = np.empty(n)
+    ra = np.empty(n, np.int64)
+    rb = np.empty(n, np.int64)
+    lost = 0.0
+    # the sums as they stood before each row (the rows before the first a move touched add the
+    # same gaps again: their sums are kept)
+    # (row nx: after the last; a move that touches no column, a ball between them, starts there)
+    ck_v = np.zeros((nx + 1, 2))
+    ck_u = np.zeros((nx + 1, 2, n))
+    first = 0
+    while True:
+        vu = ck_v[first, 0]
+        vi = ck_v[first, 1]
+        uu[:] = ck_u[first, 0]
+        ui[:] = ck_u[first, 1]
+        for i in range(first, nx):  # column_unique's sums, in its order
+            ck_v[i, 0] = vu
+            ck_v[i, 1] = vi
+            ck_u[i, 0] = uu
+            ck_u[i, 1] = ui
+            for k in range(i * ny, (i + 1) * ny):
+                a0 = cofs[k]
+                for e in range(a0, a0 + ccnt[k]):
+                    vu += fz[e, 0]
+                    vi += fz[e, 1]
+                    t = fid[e]
+                    if t >= 0:
+                        uu[t] += fz[e, 0]
+                        ui[t] += fz[e, 1]
+        ck_v[nx, 0] = vu
+        ck_v[nx, 1] = vi
+        ck_u[nx, 0] = uu
+        ck_u[nx, 1] = ui
+        vu *= area
+        vi *= area
+        base = vi / (vs + vu - vi)
+        for t in range(n):  # ColumnGrid.contributions' expression, term by term
+            uua = uu[t] * area
+            uia = ui[t] * area
+            con[t] = base - (vi - uia) / (vs + vu - uua - vi + uia)
+        s = -1
+        for t in range(n):
+            if con[t] <= each and not parked[t] and (s < 0 or con[t] < con[s]):
+                s = t
+        if s < 0:
+            break
+        lost += con[s] if not (0.0 > con[s]) else 0.0
+        if lost > total:
+            break
+        j = -1
+        best = 0.0
+        for t in range(n):
+            if t == s:
+                continue
+            dx = c[t, 0] - c[s, 0]
+            dy = c[t, 1] - c[s, 1]
+            dz = c[t, 2] - c[s, 2]
+            reach = r[t] - np.sqrt(dx * dx + dy * dy + dz * dz)
+            if j < 0 or reach > best:
+                j = t
+                best = reach
+        left[:] = False
+        first = nx
+        for i in range(nx):  # the columns the ball leaves
+            if _mark_columns(left, i, x0 + i * h, y0, h, ny, c[s, 0], c[s, 1], r[s]):
+                first = min(first, i)
+        c[s, 0] = c[j, 0]
+        c[s, 1] = c[j, 1]
+        c[s, 2] = c[j, 2]
+        r[s] = 0.5 * r[j]
+        parked[s] = True
+        for i in range(nx):
+            px = x0 + i * h
+            dx = px - c[s, 0]
+            q0 = r[s] * r[s] - dx * dx
+            ia = 0
+            ib = -1
+            if q0 > 0.0:  # the columns it enters (_unique_row's first and last)
+                w = np.sqrt(q0)
+                ia = max(0, int(np.floor((c[s, 1] - w - y0) / h)))
+                ib = min(ny - 1, int(np.ceil((c[s, 1] + w - y0) / h)))
+            nr = -1
+            for jj in range(ny):
+                k = i * ny + jj
+                if left[k]:  # swept afresh
+                    if nr < 0:
+                        nr = _row_balls(px, y0, h, ny, c, r, rlist, rq0, ra, rb)
+                    m2 = _unique_column(i, jj, start, z, y0, h, ny, c, rlist, rq0, ra, rb, nr, lz, ls, uz, us,
+                                        rg, rgi, rid, rcol, rz, 0)
+                    fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, m2)
+                    a0 = cofs[k]
+                    for e in range(m2):
+                        fz[a0 + e, 0] = rg[e]
+                        fz[a0 + e, 1] = rgi[e]
+                        fz[a0 + e, 2] = rz[e, 0]
+                        fz[a0 + e, 3] = rz[e, 1]
+                        fid[a0 + e] = rid[e]
+                    ccnt[k] = m2
+                elif ia <= jj <= ib:  # its chord cuts the gaps of the ball it is parked in
+                    dy = (y0 + jj * h) - c[s, 1]
+                    d2 = q0 - dy * dy
+                    hv = np.sqrt(d2) if d2 > 0.0 else 0.0
+                    if not hv > 0.0:
+                        continue
+                    lo = c[s, 2] + -1.0 * hv
+                    hi = c[s, 2] + 1.0 * hv
+                    za0 = start[k]
+                    if ccnt[k] + 2 > ccap[k]:  # room for two more gaps: the column moves, with its gaps
+                        a0 = cofs[k]
+                        fz, fid, tail = _room(cofs, ccap, fz, fid, tail, k, ccnt[k] + 2)
+                        b0 = cofs[k]
+                        for e in range(ccnt[k]):
+                            for f in range(4):
+                                fz[b0 + e, f] = fz[a0 + e, f]
+                            fid[b0 + e] = fid[a0 + e]
+                    ccnt[k] = _insert_chord(fz, fid, cofs[k], ccnt[k], lo, hi, z, za0, (start[k + 1] - za0) // 2)
+                    first = min(first, i)
+    npk = 0
+    for t in range(n):
+        npk += parked[t]
+    return c, r, npk
 
 
 @njit
