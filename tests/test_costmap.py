@@ -74,9 +74,12 @@ def test_cost_map_csv_reads_back_and_charts(small_map, tmp_path):
             assert b[k] == (pytest.approx(a[k]) if isinstance(a[k], float) else a[k])
     front = costmap.pareto_rows(back)
     assert front and all(not r["failed"] for r in front)
-    # no point of the map is both cheaper and more accurate than a Pareto point
+    # no point of the map is both cheaper and more accurate than a Pareto point (the reference run,
+    # error 0 by definition, is not a point of the map: its CPU time is a noisy measurement that a
+    # loaded machine can put below a Pareto point's)
     for p in front:
-        assert not any(r["cpu_s"] < p["cpu_s"] and r["error"] < p["error"] for r in back if not r["failed"])
+        assert not any(r["cpu_s"] < p["cpu_s"] and r["error"] < p["error"]
+                       for r in back if not r["failed"] and r["knob"] != "reference")
     files = cost_map_charts(back, tmp_path)
     assert {f.name for f in files} >= {"map_combined.png", "map_spheres.png", "map_dt.png"}
     lines = costmap.pareto_table(back)
