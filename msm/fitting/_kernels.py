@@ -1106,19 +1106,25 @@ def _keep_open(order, jb, j, na):
 
 
 @njit(inline="always")
+def _insert_sorted(keys, ids, n, key, idv):
+    """Insert ``key`` (with ``idv``) into the sorted ``keys[:n]`` (``ids[:n]`` alongside), after
+    the equal keys: one step of an insertion sort."""
+    q = n
+    while q > 0 and keys[q - 1] > key:
+        keys[q] = keys[q - 1]
+        ids[q] = ids[q - 1]
+        q -= 1
+    keys[q] = key
+    ids[q] = idv
+
+
+@njit(inline="always")
 def _resort(order, keys, rcz, hv, sign, na):
     """Sort ``order[:na]`` by chord end ``rcz + sign hv`` (lower ends: ``sign`` -1, upper: +1),
     the ends into ``keys``, by insertion from the last column's order (nearly sorted: few moves)."""
     for k in range(na):
         t = order[k]
-        zz = rcz[t] + sign * hv[t]
-        m = k
-        while m > 0 and keys[m - 1] > zz:
-            keys[m] = keys[m - 1]
-            order[m] = order[m - 1]
-            m -= 1
-        keys[m] = zz
-        order[m] = t
+        _insert_sorted(keys, order, k, rcz[t] + sign * hv[t], t)
 
 
 @njit(inline="always")
@@ -1178,20 +1184,8 @@ def _unique_column(i, j, start, z, y0, h, ny, centers, rlist, rq0, ra, rb, nr, l
             continue
         lo = centers[s, 2] + -1.0 * hv
         hi = centers[s, 2] + 1.0 * hv
-        q = ml  # insertion by end (ids with them)
-        while q > 0 and lz[q - 1] > lo:
-            lz[q] = lz[q - 1]
-            ls[q] = ls[q - 1]
-            q -= 1
-        lz[q] = lo
-        ls[q] = s
-        q = ml
-        while q > 0 and uz[q - 1] > hi:
-            uz[q] = uz[q - 1]
-            us[q] = us[q - 1]
-            q -= 1
-        uz[q] = hi
-        us[q] = s
+        _insert_sorted(lz, ls, ml, lo, s)  # insertion by end (ids with them)
+        _insert_sorted(uz, us, ml, hi, s)
         ml += 1
     if ml == 0:
         return m
@@ -1234,27 +1228,12 @@ def _unique_row(i, start, z, x0, y0, h, ny, centers, radii, rs, rcy, rcz, q0s, j
     upwards, into ``rg`` (length), ``rgi`` (part inside the shape), ``rid`` (the sole ball over
     the gap, or -1 where several are), ``rcol`` (the column) and ``rz`` (its ends); returns how many (what :func:`column_unique` and
     :func:`park_buried` sum, in this order)."""
-    n = radii.shape[0]
     px = x0 + i * h
-    nr = 0
     m = 0
-    for s in range(n):
-        dx = px - centers[s, 0]
-        q0 = radii[s] * radii[s] - dx * dx
-        if q0 <= 0.0:  # then r^2 - dx^2 - dy^2 <= 0 on every column: half_chord's 0
-            continue
-        w = np.sqrt(q0)
-        a = max(0, int(np.floor((centers[s, 1] - w - y0) / h)))
-        b = min(ny - 1, int(np.ceil((centers[s, 1] + w - y0) / h)))
-        if b < a:
-            continue
-        rs[nr] = s
-        rcy[nr] = centers[s, 1]
-        rcz[nr] = centers[s, 2]
-        q0s[nr] = q0
-        ja[nr] = a
-        jb[nr] = b
-        nr += 1
+    nr = _row_balls(px, y0, h, ny, centers, radii, rs, q0s, ja, jb)
+    for t in range(nr):
+        rcy[t] = centers[rs[t], 1]
+        rcz[t] = centers[rs[t], 2]
     if nr == 0:
         return 0
     enter = np.argsort(ja[:nr])
