@@ -44,8 +44,10 @@ def test_msm_drop_of_a_sphere_imports_no_heavy_module():
     mods = _modules_after(code)
     assert "msm.dem.engine" in mods  # it did run the drop
     assert not (HEAVY | {"scipy.spatial", "scipy.optimize"}) & mods, sorted((HEAVY | {"scipy.spatial"}) & mods)
-    # nor numpy.ma (np.unique's check imports it), msm.studies (the accuracy map's parse) or tempfile
-    assert not {"numpy.ma", "msm.studies", "tempfile"} & mods, sorted({"numpy.ma", "msm.studies", "tempfile"} & mods)
+    # nor msm.studies (the accuracy map's parse), and with the built kernels (no numba imported)
+    # neither numpy.ma (np.unique's check imports it) nor tempfile, which numba itself imports
+    light = {"msm.studies"} if "numba" in mods else {"numpy.ma", "msm.studies", "tempfile"}
+    assert not light & mods, sorted(light & mods)
 
 
 def test_fit_imports_no_plotting_recording_or_image_library():
