@@ -246,11 +246,11 @@ def _gather(px, py, pz, reach, vertices, faces, face_normals, grid_lo, grid_pitc
                         continue
                     if _tri_d2(px, py, pz, vertices, faces, face_normals, t, lim2) >= lim2:
                         continue
-                    if write:
+                    if write and w0 + m < out.shape[0]:  # (past the end: counted only)
                         out[w0 + m] = t
                     m += 1
     if write:  # ascending triangle ids: the same list whatever the grid
-        for i in range(w0 + 1, w0 + m):
+        for i in range(w0 + 1, min(w0 + m, out.shape[0])):
             v = out[i]
             j = i - 1
             while j >= w0 and out[j] > v:
@@ -491,7 +491,7 @@ def mesh_candidates_kernel(centers, radii, skin, mesh, cand_counts, cand_tris):
     Returns
     -------
     n : int
-        Number of candidates; ``n > cap`` is the overflow flag (nothing written).
+        Number of candidates; ``n > cap`` is the overflow flag (the rows then are not the list).
 
     Notes
     -----
@@ -503,20 +503,12 @@ def mesh_candidates_kernel(centers, radii, skin, mesh, cand_counts, cand_tris):
      grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo, tri_cell_hi) = mesh
     s_n = centers.shape[0]
     cand_counts[0] = 0
-    for s in prange(s_n):
-        cand_counts[s + 1] = _gather(centers[s, 0], centers[s, 1], centers[s, 2],
-                                     radii[s] + skin, vertices, faces, face_normals, grid_lo,
-                                     grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo,
-                                     cand_tris, 0, False)
-    for s in range(s_n):
-        cand_counts[s + 1] += cand_counts[s]
-    total = cand_counts[s_n]
-    if total > cand_tris.shape[0]:
-        return total
-    for s in prange(s_n):
-        _gather(centers[s, 0], centers[s, 1], centers[s, 2], radii[s] + skin, vertices, faces,
-                face_normals, grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo,
-                cand_tris, cand_counts[s], True)
+    total = 0
+    for s in range(s_n):  # one pass, written while they fit (a count pass first did the work twice)
+        total += _gather(centers[s, 0], centers[s, 1], centers[s, 2], radii[s] + skin, vertices, faces,
+                         face_normals, grid_lo, grid_pitch, grid_n, cell_start, cell_tris, tri_cell_lo,
+                         cand_tris, total, True)
+        cand_counts[s + 1] = total
     return total
 
 

@@ -478,9 +478,14 @@ def rebuild(st):
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
     if st.get("skin_auto") and len(pairs):
+        # (the columns gathered by index arrays of the platform's int: a gather by int32 converts
+        # its index on every call; the same values as x[pairs[:, 0]] and its kin, half the time)
         x, r = st["sph_x"], st["sph_rad"]
-        xi, xj, ri, rj = x[pairs[:, 0]], x[pairs[:, 1]], r[pairs[:, 0]], r[pairs[:, 1]]
-        dx, dy, dz = xj[:, 0] - xi[:, 0], xj[:, 1] - xi[:, 1], xj[:, 2] - xi[:, 2]
+        pi, pj = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+        ri, rj = r.take(pi), r.take(pj)
+        dx = x[:, 0].take(pj) - x[:, 0].take(pi)
+        dy = x[:, 1].take(pj) - x[:, 1].take(pi)
+        dz = x[:, 2].take(pj) - x[:, 2].take(pi)
         d2 = dx * dx + dy * dy + dz * dz
         skin = list_skin(st, d2 - (ri + rj) ** 2)
         if skin < st["skin"]:  # the pairs of the smaller skin (those find_pairs gives with it)
@@ -500,10 +505,11 @@ def rebuild(st):
         ko = old[:, 0].astype(np.int64) * S + old[:, 1]
         kn = pairs[:, 0].astype(np.int64) * S + pairs[:, 1]
         at = np.minimum(np.searchsorted(ko, kn), len(ko) - 1)
-        hit = ko[at] == kn
+        hit = np.flatnonzero(ko[at] == kn)  # the new rows that were listed, and their old rows
+        was = at[hit]
         for k, a in new.items():
             if st[k].shape[0] == len(old):
-                a[hit] = st[k][at[hit]]
+                a[hit] = st[k].take(was, axis=0)
     st["pairs"] = np.ascontiguousarray(pairs)
     st.update(new)
     st["pcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=S))]).astype(np.int64)
