@@ -384,7 +384,9 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
                          f"{n_total} steps of dt = {dt:.3g} s (the contact time of this body, bounding radius "
                          f"{body.bounding_radius:.3g} m and mass {body.mass:.3g} kg, is "
                          f"{lim.contact_time:.3g} s): check the body's size and units, or give a longer duration")
-    chunk_s = CHUNK_SECONDS if duration is None else max(CHUNK_SECONDS, duration / 4)
+    # a run of given duration has no rest check between calls: one super-chunk (the recording budget
+    # and the touching / free split still cut it; each call has a fixed cost of ~0.2 ms)
+    chunk_s = CHUNK_SECONDS if duration is None else max(CHUNK_SECONDS, duration)
     chunk = max(stride, int(math.ceil(chunk_s / dt / stride)) * stride)
     grav = prep["gravity"]
     g = float(np.linalg.norm(grav))
