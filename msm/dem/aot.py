@@ -257,15 +257,23 @@ def serial_kernel():
     """The serial step kernel to call: the ahead-of-time one (type-checked per call) or,
     without it or when ``msm.dem.engine.steps_serial`` was replaced (a benchmark's
     timer), ``msm.dem.engine.steps_serial`` itself."""
-    from .._jit import is_kernel
-    from . import engine as E
-
+    E = sys.modules.get("msm.dem.engine")
+    if E is None:
+        from . import engine as E
     jit = E.steps_serial
     mod = aot_module()
+    got = _state.get("serial")
+    if got is not None and got[0] is jit and got[1] is mod:  # as the last call's (a drop calls ~60 times)
+        return got[2]
+    from .._jit import is_kernel
+
     if (mod is None or not is_kernel(jit) or jit.py_func.__module__ != E.__name__
             or jit.py_func.__name__ != "steps_serial"):
-        return jit
-    return _Checked(mod.steps_serial, jit)
+        out = jit
+    else:
+        out = _Checked(mod.steps_serial, jit)
+    _state["serial"] = (jit, mod, out)
+    return out
 
 
 # ---- the cheap type check: numba's type of an argument, for the types the built kernels take,

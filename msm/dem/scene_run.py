@@ -228,6 +228,7 @@ def pack_bodies(st):
         st[k] = v
         c += w
     st["body_block"] = blk
+    st["body_raw"] = raw  # what every packed view's .base is (check_packed)
     st["wide"] = wide
 
 
@@ -242,7 +243,12 @@ def check_packed(st):
     the state: ``copy.deepcopy`` and pickling copy each view on its own; or an array replaced):
     the arrays as the Python layer holds them are the state, copied into a new block."""
     w = st.get("wide")
-    if w and not all(np.may_share_memory(st[k], w[k]) for k in PACKED):
+    if not w:
+        return
+    raw = st.get("body_raw")
+    # numpy gives a view the buffer's owner as its base, so a packed array and its wide view both
+    # have ``raw``: a copy (deepcopy, pickle) or a replaced array has another base (or none)
+    if raw is None or not all(st[k].base is raw and w[k].base is raw for k in PACKED):
         pack_bodies(st)
 
 
@@ -717,9 +723,10 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     st["rec_ctl"][0] = coarse
     st["rec_ctl"][1] = coarse - step0 % coarse
     check_packed(st)
+    wide = st.get("wide", {})  # the kernels' views (kernel_arg, inlined: ~66 arrays a call)
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
-        n_chunks, bool(skip_far), st["ref_normal"], *[kernel_arg(st, k) for k in STATE_KEYS],
+        n_chunks, bool(skip_far), st["ref_normal"], *[wide[k] if k in wide else st[k] for k in STATE_KEYS],
         *[rec[k] for k in REC_KEYS], record_contacts,
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
