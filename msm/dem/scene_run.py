@@ -228,6 +228,7 @@ def pack_bodies(st):
         st[k] = v
         c += w
     st["body_block"] = blk
+    st["body_raw"] = raw  # what every packed view's .base is (check_packed)
     st["wide"] = wide
 
 
@@ -242,7 +243,12 @@ def check_packed(st):
     the state: ``copy.deepcopy`` and pickling copy each view on its own; or an array replaced):
     the arrays as the Python layer holds them are the state, copied into a new block."""
     w = st.get("wide")
-    if w and not all(np.may_share_memory(st[k], w[k]) for k in PACKED):
+    if not w:
+        return
+    raw = st.get("body_raw")
+    # numpy gives a view the buffer's owner as its base, so a packed array and its wide view both
+    # have ``raw``: a copy (deepcopy, pickle) or a replaced array has another base (or none)
+    if raw is None or not all(st[k].base is raw and w[k].base is raw for k in PACKED):
         pack_bodies(st)
 
 
@@ -478,9 +484,14 @@ def rebuild(st):
                                                           buffer=st["buffers"][1])
             pairs = sp.copy()
     if st.get("skin_auto") and len(pairs):
+        # (the columns gathered by index arrays of the platform's int: a gather by int32 converts
+        # its index on every call; the same values as x[pairs[:, 0]] and its kin, half the time)
         x, r = st["sph_x"], st["sph_rad"]
-        xi, xj, ri, rj = x[pairs[:, 0]], x[pairs[:, 1]], r[pairs[:, 0]], r[pairs[:, 1]]
-        dx, dy, dz = xj[:, 0] - xi[:, 0], xj[:, 1] - xi[:, 1], xj[:, 2] - xi[:, 2]
+        pi, pj = pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+        ri, rj = r.take(pi), r.take(pj)
+        dx = x[:, 0].take(pj) - x[:, 0].take(pi)
+        dy = x[:, 1].take(pj) - x[:, 1].take(pi)
+        dz = x[:, 2].take(pj) - x[:, 2].take(pi)
         d2 = dx * dx + dy * dy + dz * dz
         skin = list_skin(st, d2 - (ri + rj) ** 2)
         if skin < st["skin"]:  # the pairs of the smaller skin (those find_pairs gives with it)
@@ -500,10 +511,11 @@ def rebuild(st):
         ko = old[:, 0].astype(np.int64) * S + old[:, 1]
         kn = pairs[:, 0].astype(np.int64) * S + pairs[:, 1]
         at = np.minimum(np.searchsorted(ko, kn), len(ko) - 1)
-        hit = ko[at] == kn
+        hit = np.flatnonzero(ko[at] == kn)  # the new rows that were listed, and their old rows
+        was = at[hit]
         for k, a in new.items():
             if st[k].shape[0] == len(old):
-                a[hit] = st[k][at[hit]]
+                a[hit] = st[k].take(was, axis=0)
     st["pairs"] = np.ascontiguousarray(pairs)
     st.update(new)
     st["pcount"] = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=S))]).astype(np.int64)
@@ -711,9 +723,10 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     st["rec_ctl"][0] = coarse
     st["rec_ctl"][1] = coarse - step0 % coarse
     check_packed(st)
+    wide = st.get("wide", {})  # the kernels' views (kernel_arg, inlined: ~66 arrays a call)
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
-        n_chunks, bool(skip_far), st["ref_normal"], *[kernel_arg(st, k) for k in STATE_KEYS],
+        n_chunks, bool(skip_far), st["ref_normal"], *[wide[k] if k in wide else st[k] for k in STATE_KEYS],
         *[rec[k] for k in REC_KEYS], record_contacts,
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
