@@ -211,28 +211,24 @@ def _chain(j, a, b, cl, ch, ma, mb, mj, n):
 
 
 @njit(inline="always")
-def _disc_held(s, t, wr, centers, radii, wc2s):
-    """Whether ball ``s``'s disc in a row's plane (radius ``wr[s]``, centre ``(cy, cz)``) lies in
-    ball ``t``'s with room to spare: ``e = |(cy, cz)_s - (cy, cz)_t| + wr_s < W``,
-    ``W = wr_t - 1e-6 (r_s + r_t)``, and ``W^2 - e^2 > wc2_t (1 + 1e-9)``.
+def _disc_held(ws, wt, dy, dz, rst, wc2t):
+    """Whether a ball's disc in a row's plane (radius ``ws``) lies in another ball's (radius ``wt``,
+    centre ``(dy, dz)`` away; ``rst``: the sum of the balls' radii, ``wc2t``: the other's rim) with
+    room to spare: ``e = |(dy, dz)| + w_s < W``, ``W = w_t - 1e-6 (r_s + r_t)``, and
+    ``W^2 - e^2 > wc2_t (1 + 1e-9)``.
 
-    Then on every column of the row ``s``'s chord (exact, or smoothed: shorter) lies inside ``t``'s
-    exact chord (``q_t >= wc2_t`` wherever ``s`` has a chord), more than ``1e-6 (r_s + r_t)`` from
-    its ends, far above the rounding of either chord (at most ``~4e-8 r`` at a disc's rim): the
-    row's unions, their ends and the ends' owners are those without ``s`` (see
-    :func:`_drop_enclosed`).  ``t < 0``: no.
+    Then on every column of the row the ball's chord (exact, or smoothed: shorter) lies inside the
+    other's exact chord (``q_t >= wc2_t`` wherever the first has a chord), more than
+    ``1e-6 (r_s + r_t)`` from its ends, far above the rounding of either chord (at most ``~4e-8 r``
+    at a disc's rim): the row's unions, their ends and the ends' owners are those without it (see
+    :func:`_drop_enclosed`).  Scalars only: an inlined kernel's array arguments cost a reference
+    count each (two atomic calls per array per test, a fifth of :func:`_row_unions`' time).
     """
-    if t < 0 or t == s:
-        return False
-    wt = wr[t]
-    ws = wr[s]
     if wt <= ws:
         return False
-    dy = centers[s, 1] - centers[t, 1]
-    dz = centers[s, 2] - centers[t, 2]
     e = np.sqrt(dy * dy + dz * dz) + ws
-    big = wt - 1e-6 * (radii[s] + radii[t])
-    return e < big and big * big - e * e > wc2s[t] * (1.0 + 1e-9)
+    big = wt - 1e-6 * rst
+    return e < big and big * big - e * e > wc2t * (1.0 + 1e-9)
 
 
 @njit
@@ -284,26 +280,31 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     held_in = js[7]  # the ball whose disc last held each ball's (-1: none yet)
     wide = -1
     for s in range(n):
-        ja[s] = 1
-        jb[s] = 0
-        wr[s] = 0.0
-        if i < boxes[0, s] or i > boxes[1, s]:
+        us = np.uint64(s)
+        ja[us] = 1
+        jb[us] = 0
+        wr[us] = 0.0
+        if i < boxes[0, us] or i > boxes[1, us]:
             continue
-        dx = px - centers[s, 0]
-        q0 = radii[s] * radii[s] - dx * dx
-        qrow[s] = q0
+        dx = px - centers[us, 0]
+        q0 = radii[us] * radii[us] - dx * dx
+        qrow[us] = q0
         if q0 > 0.0:
-            wr[s] = np.sqrt(q0)
-            if wide < 0 or wr[s] > wr[wide]:
+            wr[us] = np.sqrt(q0)
+            if wide < 0 or wr[us] > wr[wide]:
                 wide = s
     for s in range(n):
         w = wr[s]
         if w <= 0.0:
             continue
         # a disc held in another one's changes no column of the row (see _disc_held): skipped
-        if _disc_held(s, held_in[s], wr, centers, radii, wc2s):
+        t = held_in[s]
+        if t >= 0 and t != s and _disc_held(w, wr[t], centers[s, 1] - centers[t, 1], centers[s, 2] - centers[t, 2],
+                                            radii[s] + radii[t], wc2s[t]):
             continue
-        if _disc_held(s, wide, wr, centers, radii, wc2s):
+        t = wide
+        if t != s and _disc_held(w, wr[t], centers[s, 1] - centers[t, 1], centers[s, 2] - centers[t, 2],
+                                 radii[s] + radii[t], wc2s[t]):
             held_in[s] = wide
             continue
         q0 = qrow[s]
@@ -318,32 +319,34 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         # the half chords first, branch-free (a loop the compiler vectorises; the unused branch's
         # value, a nan where q < 0, is discarded), then the columns' state
         for j in range(ja[s], jb[s] + 1):
+            u = np.uint64(j)  # an unsigned index: no wraparound test (j >= 0)
             dy = (y0 + j * h) - cy
             qq = q0 - dy * dy
             hs = np.sqrt(qq)
             hp = 1.5 * qq / wcd - 0.5 * qq * qq / wc3
-            hv[j] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
+            hv[u] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
         for j in range(ja[s], jb[s] + 1):
-            half = hv[j]
+            u = np.uint64(j)
+            half = hv[u]
             if half > 0.0:
                 a = cz - half
                 b = cz + half
-                if k[j] == 0:
-                    zl[j] = a
-                    zh[j] = b
-                    ol[j] = s
-                    oh[j] = s
-                    cl[j] = a
-                    ch[j] = b
+                if k[u] == 0:
+                    zl[u] = a
+                    zh[u] = b
+                    ol[u] = s
+                    oh[u] = s
+                    cl[u] = a
+                    ch[u] = b
                 else:
-                    if a < zl[j]:
-                        zl[j] = a
-                        ol[j] = s
-                    if b > zh[j]:
-                        zh[j] = b
-                        oh[j] = s
+                    if a < zl[u]:
+                        zl[u] = a
+                        ol[u] = s
+                    if b > zh[u]:
+                        zh[u] = b
+                        oh[u] = s
                     nm = _chain(j, a, b, cl, ch, ma, mb, mj, nm)
-                k[j] += 1
+                k[u] += 1
     while nm > 0:
         left = 0
         for u in range(nm):
@@ -356,14 +359,16 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         bad[mj[u]] = 1
     pos = 0
     for j in range(ny):
-        ustart[j] = pos
-        if k[j] == 0:
+        u = np.uint64(j)
+        ustart[u] = pos
+        if k[u] == 0:
             continue
-        if bad[j] == 0:
-            ulo[pos] = zl[j]
-            uhi[pos] = zh[j]
-            uol[pos] = ol[j]
-            uoh[pos] = oh[j]
+        if bad[u] == 0:
+            up = np.uint64(pos)
+            ulo[up] = zl[u]
+            uhi[up] = zh[u]
+            uol[up] = ol[u]
+            uoh[up] = oh[u]
             pos += 1
             continue
         py = y0 + j * h
@@ -847,7 +852,12 @@ def smooth_half_chord(px, py, centers, radii, s, wc2):
     """
     dx = px - centers[s, 0]
     dy = py - centers[s, 1]
-    q = radii[s] * radii[s] - dx * dx - dy * dy
+    return _smooth_half(radii[s] * radii[s] - dx * dx - dy * dy, wc2)
+
+
+@njit(inline="always")
+def _smooth_half(q, wc2):
+    """:func:`smooth_half_chord` of ``q = r^2 - dx^2 - dy^2`` (scalars: see :func:`_disc_held`)."""
     if q <= 0.0:
         return 0.0, 0.0
     if q >= wc2:
@@ -915,31 +925,36 @@ def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
                        uoh) == 0:
             continue
         for j in range(ny):
-            if ustart[j + 1] == ustart[j]:
+            # unsigned indices (all >= 0): no wraparound tests in the loops
+            uj = np.uint64(j)
+            if ustart[uj + 1] == ustart[uj]:
                 continue
             py = y0 + j * h
-            c = i * ny + j
-            a0 = start[c]
-            npair = (start[c + 1] - a0) // 2
-            for q in range(ustart[j], ustart[j + 1]):
-                vu += uhi[q] - ulo[q]
+            c = np.uint64(i * ny + j)
+            a0 = np.uint64(start[c])
+            npair = (start[c + 1] - start[c]) // 2
+            for q in range(ustart[uj], ustart[uj + 1]):
+                uq = np.uint64(q)
+                lo = ulo[uq]
+                hi = uhi[uq]
+                vu += hi - lo
                 in_lo = False
                 in_hi = False
                 for p in range(npair):
-                    za = z[a0 + 2 * p]
-                    zb = z[a0 + 2 * p + 1]
-                    vi += _overlap(za, zb, ulo[q], uhi[q])
-                    if za < ulo[q] < zb:
+                    za = z[a0 + np.uint64(2 * p)]
+                    zb = z[a0 + np.uint64(2 * p + 1)]
+                    vi += _overlap(za, zb, lo, hi)
+                    if za < lo < zb:
                         in_lo = True
-                    if za < uhi[q] < zb:
+                    if za < hi < zb:
                         in_hi = True
                 for e in range(2):
-                    s = uol[q] if e == 0 else uoh[q]
+                    s = np.uint64(uol[uq] if e == 0 else uoh[uq])
                     dx = px - centers[s, 0]
                     dy = py - centers[s, 1]
                     r = radii[s]
                     if rim > 0.0:
-                        iw = 2.0 * smooth_half_chord(px, py, centers, radii, s, rim * r * h)[1]
+                        iw = 2.0 * _smooth_half(r * r - dx * dx - dy * dy, rim * r * h)[1]
                     else:
                         w = np.sqrt(max(r * r - dx * dx - dy * dy, 0.0))
                         iw = 1.0 / (max(w, np.sqrt(0.5 * r * h)) * (1.0 - 0.35 * np.sqrt(min(h / r, 1.0))))
