@@ -704,6 +704,30 @@ def test_row_unions_match_the_streaming_merge_bit_for_bit():
                 np.testing.assert_array_equal(uoh[got], own_hi[:m])
 
 
+def test_row_unions_give_a_late_joining_chord_the_end_it_ties_when_it_comes_first():
+    """A chord that misses its column's chain and joins on the retry owns an end it shares with a
+    later ball's chord, as merge_chord in index order gives it: on the column through the centres
+    ball 1's chord [-2, -1] misses ball 0's [0, 1], ball 2's [-2, 0.5] joins and reaches -2 first
+    in time, ball 1 first in index order (all exact in binary)."""
+    from msm.massprops import column_union_intervals
+
+    nx, ny, h, x0, y0 = 17, 17, 0.125, -1.0, -1.0
+    c = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, -1.5], [0.0, 0.0, -0.75]])
+    r = np.array([0.5, 0.5, 1.25])
+    boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = K._row_scratch(x0, y0, h, nx, ny, c, r, 0.0)
+    lo, hi = np.empty(3), np.empty(3)
+    own_lo, own_hi = np.empty(3, np.int64), np.empty(3, np.int64)
+    i = j = 8  # x = y = 0
+    K._row_unions(i, x0 + i * h, y0, h, c, r, boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh)
+    m = column_union_intervals(0.0, 0.0, c, r, lo, hi, own_lo, own_hi)
+    got = slice(ustart[j], ustart[j + 1])
+    assert m == 1 and lo[0] == -2.0 and own_lo[0] == 1
+    np.testing.assert_array_equal(ulo[got], lo[:m])
+    np.testing.assert_array_equal(uhi[got], hi[:m])
+    np.testing.assert_array_equal(uol[got], own_lo[:m])
+    np.testing.assert_array_equal(uoh[got], own_hi[:m])
+
+
 def test_column_gradient_volumes_equal_column_overlap():
     from msm.fitting.methods import ColumnGrid
 

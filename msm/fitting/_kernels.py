@@ -197,20 +197,6 @@ def _footprints(x0, y0, h, nx, ny, centers, radii):
 
 
 @njit(inline="always")
-def _chain(j, a, b, cl, ch, ma, mb, mj, n):
-    """Column ``j``'s chord ``[a, b]`` joins its chain ``[cl, ch]`` where the two meet; else it
-    waits in slot ``n`` of (``ma``, ``mb``, ``mj``).  Returns the count of waiting chords."""
-    if a <= ch[j] and b >= cl[j]:
-        cl[j] = min(cl[j], a)
-        ch[j] = max(ch[j], b)
-        return n
-    ma[n] = a
-    mb[n] = b
-    mj[n] = j
-    return n + 1
-
-
-@njit(inline="always")
 def _disc_held(ws, wt, dy, dz, rst, wc2t):
     """Whether a ball's disc in a row's plane (radius ``ws``) lies in another ball's (radius ``wt``,
     centre ``(dy, dz)`` away; ``rst``: the sum of the balls' radii, ``wc2t``: the other's rim) with
@@ -247,11 +233,13 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     the column's chords in index order, bit for bit.  Where the chords chain
     into one interval (nearly every column) its ends are the extreme chord
     ends, each owned by the first ball reaching it, as merge_chord leaves
-    them: each column keeps those and the chain grown from its first chord,
-    and the chords that miss the chain are tried again once all have come (a
-    few comparisons per chord instead of merge_chord's insertions, six to
-    eight times faster at 10 to 30 balls a column).  A column whose chords do
-    not chain is merged by merge_chord.
+    them: each column keeps the chain grown from its first chord, its ends
+    and their owners (the chain's ends are the extreme ends of the chords
+    that joined it), and the chords that miss the chain are tried again once
+    all have come, a late one taking an end it ties with when it comes first
+    in index order (a few comparisons per chord instead of merge_chord's
+    insertions, six to eight times faster at 10 to 30 balls a column).  A
+    column whose chords do not chain is merged by merge_chord.
 
     ``boxes`` is :func:`_footprints`'s ``(4, n)``; the rest is
     :func:`_row_scratch`'s.  Returns the number of intervals in the row.
@@ -260,20 +248,19 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     ny = cnt.shape[0] - 1
     qrow, lo, hi = fs[0], fs[1], fs[2]
     ja, jb, own_lo, own_hi = js[0], js[1], js[2], js[3]
-    # per-column state: chords so far, extreme ends and their owners, the chain from the first chord
+    # per-column state: chords so far, the chain from the first chord and its ends' owners
     k = cnt[:ny]
     k[:] = 0
-    zl = fs[3, :ny]
-    zh = fs[4, :ny]
     cl = fs[5, :ny]
     ch = fs[6, :ny]
     ol = js[4, :ny]
     oh = js[5, :ny]
     bad = js[6, :ny]
     hv = fs[7, :ny]
-    ma = uhi  # chords that missed their column's chain: (column, lower, upper), in the output's room
+    ma = uhi  # chords that missed their column's chain: (column, lower, upper, ball), in the output's room
     mb = ulo  # (at most the row's pairs) until the intervals are written
     mj = ball
+    ms = uol
     nm = 0
     # the balls over the row, their discs' radii in the row's plane, and the widest disc
     wr = fs[8]
@@ -332,25 +319,46 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
                 a = cz - half
                 b = cz + half
                 if k[u] == 0:
-                    zl[u] = a
-                    zh[u] = b
-                    ol[u] = s
-                    oh[u] = s
                     cl[u] = a
                     ch[u] = b
-                else:
-                    if a < zl[u]:
-                        zl[u] = a
+                    ol[u] = s
+                    oh[u] = s
+                elif a <= ch[u] and b >= cl[u]:  # joins the chain: its ends may be the column's
+                    if a < cl[u]:
+                        cl[u] = a
                         ol[u] = s
-                    if b > zh[u]:
-                        zh[u] = b
+                    if b > ch[u]:
+                        ch[u] = b
                         oh[u] = s
-                    nm = _chain(j, a, b, cl, ch, ma, mb, mj, nm)
+                else:  # waits
+                    ma[nm] = a
+                    mb[nm] = b
+                    mj[nm] = j
+                    ms[nm] = s
+                    nm += 1
                 k[u] += 1
+    # the waiting chords tried again until none joins; one that joins late owns an end it ties
+    # with when it comes first in index order (the owner is the first ball reaching the end)
     while nm > 0:
         left = 0
         for u in range(nm):
-            left = _chain(mj[u], ma[u], mb[u], cl, ch, ma, mb, mj, left)
+            j = mj[u]
+            a = ma[u]
+            b = mb[u]
+            s = ms[u]
+            if a <= ch[j] and b >= cl[j]:
+                if a < cl[j] or (a == cl[j] and s < ol[j]):
+                    cl[j] = a
+                    ol[j] = s
+                if b > ch[j] or (b == ch[j] and s < oh[j]):
+                    ch[j] = b
+                    oh[j] = s
+            else:
+                ma[left] = a
+                mb[left] = b
+                mj[left] = j
+                ms[left] = s
+                left += 1
         if left == nm:
             break
         nm = left
@@ -365,8 +373,8 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
             continue
         if bad[u] == 0:
             up = np.uint64(pos)
-            ulo[up] = zl[u]
-            uhi[up] = zh[u]
+            ulo[up] = cl[u]
+            uhi[up] = ch[u]
             uol[up] = ol[u]
             uoh[up] = oh[u]
             pos += 1
