@@ -245,14 +245,14 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     :func:`_row_scratch`'s.  Returns the number of intervals in the row.
     """
     n = radii.shape[0]
-    ny = cnt.shape[0] - 1
+    ny = cnt.shape[0] - 1  # (cnt: spare room since the chains start from empty columns)
     qrow, lo, hi = fs[0], fs[1], fs[2]
     ja, jb, own_lo, own_hi = js[0], js[1], js[2], js[3]
     # per-column state: chords so far, the chain from the first chord and its ends' owners
-    k = cnt[:ny]
-    k[:] = 0
     cl = fs[5, :ny]
     ch = fs[6, :ny]
+    cl[:] = np.inf
+    ch[:] = -np.inf
     ol = js[4, :ny]
     oh = js[5, :ny]
     bad = js[6, :ny]
@@ -318,16 +318,15 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
             if half > 0.0:
                 a = cz - half
                 b = cz + half
-                if k[u] == 0:
-                    cl[u] = a
-                    ch[u] = b
-                    ol[u] = s
-                    oh[u] = s
-                elif a <= ch[u] and b >= cl[u]:  # joins the chain: its ends may be the column's
-                    if a < cl[u]:
+                c0 = cl[u]
+                c1 = ch[u]
+                # joins the chain (the first chord starts it: an empty column's is (inf, -inf)), and
+                # its ends may be the column's
+                if (a <= c1 and b >= c0) or c1 == -np.inf:
+                    if a < c0:
                         cl[u] = a
                         ol[u] = s
-                    if b > ch[u]:
+                    if b > c1:
                         ch[u] = b
                         oh[u] = s
                 else:  # waits
@@ -336,7 +335,6 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
                     mj[nm] = j
                     ms[nm] = s
                     nm += 1
-                k[u] += 1
     # the waiting chords tried again until none joins; one that joins late owns an end it ties
     # with when it comes first in index order (the owner is the first ball reaching the end)
     while nm > 0:
@@ -369,7 +367,7 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     for j in range(ny):
         u = np.uint64(j)
         ustart[u] = pos
-        if k[u] == 0:
+        if ch[u] == -np.inf:  # no chord
             continue
         if bad[u] == 0:
             up = np.uint64(pos)
