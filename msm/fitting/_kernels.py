@@ -303,15 +303,29 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         # the rim's divisors (unused without a rim: any positive number)
         wcd = np.sqrt(wc2) if wc2 > 0.0 else 1.0
         wc3 = wc2 * wcd if wc2 > 0.0 else 1.0
-        # the half chords first, branch-free (a loop the compiler vectorises; the unused branch's
-        # value, a nan where q < 0, is discarded), then the columns' state
+        # the half chords first: sqrt(q) in a loop the compiler vectorises, then the smooth rim (or 0
+        # where q <= 0) on the columns where q < wc2, which are those at either end (q, rounded, falls
+        # away from the centre's column on both sides), then the columns' state
         for j in range(ja[s], jb[s] + 1):
             u = np.uint64(j)  # an unsigned index: no wraparound test (j >= 0)
             dy = (y0 + j * h) - cy
+            hv[u] = np.sqrt(q0 - dy * dy)
+        jl = ja[s]
+        while jl <= jb[s]:
+            dy = (y0 + jl * h) - cy
             qq = q0 - dy * dy
-            hs = np.sqrt(qq)
-            hp = 1.5 * qq / wcd - 0.5 * qq * qq / wc3
-            hv[u] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
+            if qq >= wc2:
+                break
+            hv[np.uint64(jl)] = 1.5 * qq / wcd - 0.5 * qq * qq / wc3 if qq > 0.0 else 0.0
+            jl += 1
+        jr = jb[s]
+        while jr > jl:
+            dy = (y0 + jr * h) - cy
+            qq = q0 - dy * dy
+            if qq >= wc2:
+                break
+            hv[np.uint64(jr)] = 1.5 * qq / wcd - 0.5 * qq * qq / wc3 if qq > 0.0 else 0.0
+            jr -= 1
         for j in range(ja[s], jb[s] + 1):
             u = np.uint64(j)
             half = hv[u]
