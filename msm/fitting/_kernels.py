@@ -922,19 +922,19 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     gu, gi : (n, 4) float
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
-    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim)
+    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim, _inside_length(start, z))
 
 
 @njit
-def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
+def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim, vs):
     """:func:`column_iou_grad`'s body (called from Python through that kernel, from numba here: a
-    kernel built ahead of time is not a dispatcher another kernel can call)."""
+    kernel built ahead of time is not a dispatcher another kernel can call); ``vs``: the shape's
+    :func:`_inside_length` (the same on every call of a refinement)."""
     n = radii.shape[0]
     boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
                                                                               rim)
     gu = np.zeros((n, 4))
     gi = np.zeros((n, 4))
-    vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
     for i in range(nx):
@@ -997,13 +997,13 @@ def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
 
 
 @njit
-def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free):
+def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free, vs):
     """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)`` (times
     ``move`` where ``free``), as :meth:`msm.fitting.methods.ColumnGrid.value_and_grad` computes
     them from :func:`column_iou_grad` (the same operations in the same order: the same bits)."""
     c = x[: 3 * n].reshape((n, 3))
     r = x[3 * n:].copy()
-    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim)
+    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim, vs)
     d = vs + vu - vi
     su = vs + vu
     dd = d * d
@@ -1047,7 +1047,8 @@ def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, f
     xmax = x0 + (nx - 1) * h
     ymax = y0 + (ny - 1) * h
     x = x.copy()
-    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free)
+    vs = _inside_length(start, z)  # the shape's, once
+    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free, vs)
     S = np.empty((memory + 1, m4))
     Y = np.empty((memory + 1, m4))
     YS = np.empty(memory + 1)
@@ -1097,7 +1098,7 @@ def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, f
                 if xn[i] < rmin:  # noqa: PLR1730 (np.maximum's: a NaN stays)
                     xn[i] = rmin
             if _on_grid(xn, n, x0, y0, xmax, ymax):
-                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free)
+                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free, vs)
                 if fn <= f + 1e-4 * t * gd:
                     found = True
                     break
