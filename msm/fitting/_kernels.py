@@ -208,7 +208,7 @@ def _disc_held(ws, wt, dy, dz, rst, wc2t):
     ``1e-6 (r_s + r_t)`` from its ends, far above the rounding of either chord (at most ``~4e-8 r``
     at a disc's rim): the row's unions, their ends and the ends' owners are those without it (see
     :func:`_drop_enclosed`).  Scalars only: an inlined kernel's array arguments cost a reference
-    count each (two atomic calls per array per test, a fifth of :func:`_row_unions`' time).
+    count each (two atomic calls per array per test: 18% of an N = 100 refinement's time).
     """
     if wt <= ws:
         return False
