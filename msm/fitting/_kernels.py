@@ -197,42 +197,24 @@ def _footprints(x0, y0, h, nx, ny, centers, radii):
 
 
 @njit(inline="always")
-def _chain(j, a, b, cl, ch, ma, mb, mj, n):
-    """Column ``j``'s chord ``[a, b]`` joins its chain ``[cl, ch]`` where the two meet; else it
-    waits in slot ``n`` of (``ma``, ``mb``, ``mj``).  Returns the count of waiting chords."""
-    if a <= ch[j] and b >= cl[j]:
-        cl[j] = min(cl[j], a)
-        ch[j] = max(ch[j], b)
-        return n
-    ma[n] = a
-    mb[n] = b
-    mj[n] = j
-    return n + 1
+def _disc_held(ws, wt, dy, dz, rst, wc2t):
+    """Whether a ball's disc in a row's plane (radius ``ws``) lies in another ball's (radius ``wt``,
+    centre ``(dy, dz)`` away; ``rst``: the sum of the balls' radii, ``wc2t``: the other's rim) with
+    room to spare: ``e = |(dy, dz)| + w_s < W``, ``W = w_t - 1e-6 (r_s + r_t)``, and
+    ``W^2 - e^2 > wc2_t (1 + 1e-9)``.
 
-
-@njit(inline="always")
-def _disc_held(s, t, wr, centers, radii, wc2s):
-    """Whether ball ``s``'s disc in a row's plane (radius ``wr[s]``, centre ``(cy, cz)``) lies in
-    ball ``t``'s with room to spare: ``e = |(cy, cz)_s - (cy, cz)_t| + wr_s < W``,
-    ``W = wr_t - 1e-6 (r_s + r_t)``, and ``W^2 - e^2 > wc2_t (1 + 1e-9)``.
-
-    Then on every column of the row ``s``'s chord (exact, or smoothed: shorter) lies inside ``t``'s
-    exact chord (``q_t >= wc2_t`` wherever ``s`` has a chord), more than ``1e-6 (r_s + r_t)`` from
-    its ends, far above the rounding of either chord (at most ``~4e-8 r`` at a disc's rim): the
-    row's unions, their ends and the ends' owners are those without ``s`` (see
-    :func:`_drop_enclosed`).  ``t < 0``: no.
+    Then on every column of the row the ball's chord (exact, or smoothed: shorter) lies inside the
+    other's exact chord (``q_t >= wc2_t`` wherever the first has a chord), more than
+    ``1e-6 (r_s + r_t)`` from its ends, far above the rounding of either chord (at most ``~4e-8 r``
+    at a disc's rim): the row's unions, their ends and the ends' owners are those without it (see
+    :func:`_drop_enclosed`).  Scalars only: an inlined kernel's array arguments cost a reference
+    count each (two atomic calls per array per test: 18% of an N = 100 refinement's time).
     """
-    if t < 0 or t == s:
-        return False
-    wt = wr[t]
-    ws = wr[s]
     if wt <= ws:
         return False
-    dy = centers[s, 1] - centers[t, 1]
-    dz = centers[s, 2] - centers[t, 2]
     e = np.sqrt(dy * dy + dz * dz) + ws
-    big = wt - 1e-6 * (radii[s] + radii[t])
-    return e < big and big * big - e * e > wc2s[t] * (1.0 + 1e-9)
+    big = wt - 1e-6 * rst
+    return e < big and big * big - e * e > wc2t * (1.0 + 1e-9)
 
 
 @njit
@@ -251,59 +233,65 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
     the column's chords in index order, bit for bit.  Where the chords chain
     into one interval (nearly every column) its ends are the extreme chord
     ends, each owned by the first ball reaching it, as merge_chord leaves
-    them: each column keeps those and the chain grown from its first chord,
-    and the chords that miss the chain are tried again once all have come (a
-    few comparisons per chord instead of merge_chord's insertions, six to
-    eight times faster at 10 to 30 balls a column).  A column whose chords do
-    not chain is merged by merge_chord.
+    them: each column keeps the chain grown from its first chord, its ends
+    and their owners (the chain's ends are the extreme ends of the chords
+    that joined it), and the chords that miss the chain are tried again once
+    all have come, a late one taking an end it ties with when it comes first
+    in index order (a few comparisons per chord instead of merge_chord's
+    insertions, six to eight times faster at 10 to 30 balls a column).  A
+    column whose chords do not chain is merged by merge_chord.
 
     ``boxes`` is :func:`_footprints`'s ``(4, n)``; the rest is
     :func:`_row_scratch`'s.  Returns the number of intervals in the row.
     """
     n = radii.shape[0]
-    ny = cnt.shape[0] - 1
+    ny = cnt.shape[0] - 1  # (cnt: spare room since the chains start from empty columns)
     qrow, lo, hi = fs[0], fs[1], fs[2]
     ja, jb, own_lo, own_hi = js[0], js[1], js[2], js[3]
-    # per-column state: chords so far, extreme ends and their owners, the chain from the first chord
-    k = cnt[:ny]
-    k[:] = 0
-    zl = fs[3, :ny]
-    zh = fs[4, :ny]
+    # per-column state: chords so far, the chain from the first chord and its ends' owners
     cl = fs[5, :ny]
     ch = fs[6, :ny]
+    cl[:] = np.inf
+    ch[:] = -np.inf
     ol = js[4, :ny]
     oh = js[5, :ny]
     bad = js[6, :ny]
     hv = fs[7, :ny]
-    ma = uhi  # chords that missed their column's chain: (column, lower, upper), in the output's room
+    ma = uhi  # chords that missed their column's chain: (column, lower, upper, ball), in the output's room
     mb = ulo  # (at most the row's pairs) until the intervals are written
     mj = ball
+    ms = uol
     nm = 0
     # the balls over the row, their discs' radii in the row's plane, and the widest disc
     wr = fs[8]
     held_in = js[7]  # the ball whose disc last held each ball's (-1: none yet)
     wide = -1
     for s in range(n):
-        ja[s] = 1
-        jb[s] = 0
-        wr[s] = 0.0
-        if i < boxes[0, s] or i > boxes[1, s]:
+        us = np.uint64(s)
+        ja[us] = 1
+        jb[us] = 0
+        wr[us] = 0.0
+        if i < boxes[0, us] or i > boxes[1, us]:
             continue
-        dx = px - centers[s, 0]
-        q0 = radii[s] * radii[s] - dx * dx
-        qrow[s] = q0
+        dx = px - centers[us, 0]
+        q0 = radii[us] * radii[us] - dx * dx
+        qrow[us] = q0
         if q0 > 0.0:
-            wr[s] = np.sqrt(q0)
-            if wide < 0 or wr[s] > wr[wide]:
+            wr[us] = np.sqrt(q0)
+            if wide < 0 or wr[us] > wr[wide]:
                 wide = s
     for s in range(n):
         w = wr[s]
         if w <= 0.0:
             continue
         # a disc held in another one's changes no column of the row (see _disc_held): skipped
-        if _disc_held(s, held_in[s], wr, centers, radii, wc2s):
+        t = held_in[s]
+        if t >= 0 and t != s and _disc_held(w, wr[t], centers[s, 1] - centers[t, 1], centers[s, 2] - centers[t, 2],
+                                            radii[s] + radii[t], wc2s[t]):
             continue
-        if _disc_held(s, wide, wr, centers, radii, wc2s):
+        t = wide
+        if t != s and _disc_held(w, wr[t], centers[s, 1] - centers[t, 1], centers[s, 2] - centers[t, 2],
+                                 radii[s] + radii[t], wc2s[t]):
             held_in[s] = wide
             continue
         q0 = qrow[s]
@@ -315,39 +303,74 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         # the rim's divisors (unused without a rim: any positive number)
         wcd = np.sqrt(wc2) if wc2 > 0.0 else 1.0
         wc3 = wc2 * wcd if wc2 > 0.0 else 1.0
-        # the half chords first, branch-free (a loop the compiler vectorises; the unused branch's
-        # value, a nan where q < 0, is discarded), then the columns' state
+        # the half chords first: sqrt(q) in a loop the compiler vectorises, then the smooth rim (or 0
+        # where q <= 0) on the columns where q < wc2, which are those at either end (q, rounded, falls
+        # away from the centre's column on both sides), then the columns' state
         for j in range(ja[s], jb[s] + 1):
+            u = np.uint64(j)  # an unsigned index: no wraparound test (j >= 0)
             dy = (y0 + j * h) - cy
+            hv[u] = np.sqrt(q0 - dy * dy)
+        jl = ja[s]
+        while jl <= jb[s]:
+            dy = (y0 + jl * h) - cy
             qq = q0 - dy * dy
-            hs = np.sqrt(qq)
-            hp = 1.5 * qq / wcd - 0.5 * qq * qq / wc3
-            hv[j] = hs if qq >= wc2 else (hp if qq > 0.0 else 0.0)
+            if qq >= wc2:
+                break
+            hv[np.uint64(jl)] = 1.5 * qq / wcd - 0.5 * qq * qq / wc3 if qq > 0.0 else 0.0
+            jl += 1
+        jr = jb[s]
+        while jr > jl:
+            dy = (y0 + jr * h) - cy
+            qq = q0 - dy * dy
+            if qq >= wc2:
+                break
+            hv[np.uint64(jr)] = 1.5 * qq / wcd - 0.5 * qq * qq / wc3 if qq > 0.0 else 0.0
+            jr -= 1
         for j in range(ja[s], jb[s] + 1):
-            half = hv[j]
+            u = np.uint64(j)
+            half = hv[u]
             if half > 0.0:
                 a = cz - half
                 b = cz + half
-                if k[j] == 0:
-                    zl[j] = a
-                    zh[j] = b
-                    ol[j] = s
-                    oh[j] = s
-                    cl[j] = a
-                    ch[j] = b
-                else:
-                    if a < zl[j]:
-                        zl[j] = a
-                        ol[j] = s
-                    if b > zh[j]:
-                        zh[j] = b
-                        oh[j] = s
-                    nm = _chain(j, a, b, cl, ch, ma, mb, mj, nm)
-                k[j] += 1
+                c0 = cl[u]
+                c1 = ch[u]
+                # joins the chain (the first chord starts it: an empty column's is (inf, -inf)), and
+                # its ends may be the column's
+                if (a <= c1 and b >= c0) or c1 == -np.inf:
+                    if a < c0:
+                        cl[u] = a
+                        ol[u] = s
+                    if b > c1:
+                        ch[u] = b
+                        oh[u] = s
+                else:  # waits
+                    ma[nm] = a
+                    mb[nm] = b
+                    mj[nm] = j
+                    ms[nm] = s
+                    nm += 1
+    # the waiting chords tried again until none joins; one that joins late owns an end it ties
+    # with when it comes first in index order (the owner is the first ball reaching the end)
     while nm > 0:
         left = 0
         for u in range(nm):
-            left = _chain(mj[u], ma[u], mb[u], cl, ch, ma, mb, mj, left)
+            j = mj[u]
+            a = ma[u]
+            b = mb[u]
+            s = ms[u]
+            if a <= ch[j] and b >= cl[j]:
+                if a < cl[j] or (a == cl[j] and s < ol[j]):
+                    cl[j] = a
+                    ol[j] = s
+                if b > ch[j] or (b == ch[j] and s < oh[j]):
+                    ch[j] = b
+                    oh[j] = s
+            else:
+                ma[left] = a
+                mb[left] = b
+                mj[left] = j
+                ms[left] = s
+                left += 1
         if left == nm:
             break
         nm = left
@@ -356,14 +379,16 @@ def _row_unions(i, px, y0, h, centers, radii, boxes, wc2s, fs, js, cnt, ball, us
         bad[mj[u]] = 1
     pos = 0
     for j in range(ny):
-        ustart[j] = pos
-        if k[j] == 0:
+        u = np.uint64(j)
+        ustart[u] = pos
+        if ch[u] == -np.inf:  # no chord
             continue
-        if bad[j] == 0:
-            ulo[pos] = zl[j]
-            uhi[pos] = zh[j]
-            uol[pos] = ol[j]
-            uoh[pos] = oh[j]
+        if bad[u] == 0:
+            up = np.uint64(pos)
+            ulo[up] = cl[u]
+            uhi[up] = ch[u]
+            uol[up] = ol[u]
+            uoh[up] = oh[u]
             pos += 1
             continue
         py = y0 + j * h
@@ -847,7 +872,12 @@ def smooth_half_chord(px, py, centers, radii, s, wc2):
     """
     dx = px - centers[s, 0]
     dy = py - centers[s, 1]
-    q = radii[s] * radii[s] - dx * dx - dy * dy
+    return _smooth_half(radii[s] * radii[s] - dx * dx - dy * dy, wc2)
+
+
+@njit(inline="always")
+def _smooth_half(q, wc2):
+    """:func:`smooth_half_chord` of ``q = r^2 - dx^2 - dy^2`` (scalars: see :func:`_disc_held`)."""
     if q <= 0.0:
         return 0.0, 0.0
     if q >= wc2:
@@ -892,19 +922,19 @@ def column_iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim=0.0):
     gu, gi : (n, 4) float
         d vu and d vi with respect to ``(cx, cy, cz, r)`` of each ball (unit^2).
     """
-    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim)
+    return _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim, _inside_length(start, z))
 
 
 @njit
-def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
+def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim, vs):
     """:func:`column_iou_grad`'s body (called from Python through that kernel, from numba here: a
-    kernel built ahead of time is not a dispatcher another kernel can call)."""
+    kernel built ahead of time is not a dispatcher another kernel can call); ``vs``: the shape's
+    :func:`_inside_length` (the same on every call of a refinement)."""
     n = radii.shape[0]
     boxes, wc2s, fs, js, cnt, ball, ustart, ulo, uhi, uol, uoh = _row_scratch(x0, y0, h, nx, ny, centers, radii,
                                                                               rim)
     gu = np.zeros((n, 4))
     gi = np.zeros((n, 4))
-    vs = _inside_length(start, z)
     vu = 0.0
     vi = 0.0
     for i in range(nx):
@@ -915,31 +945,36 @@ def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
                        uoh) == 0:
             continue
         for j in range(ny):
-            if ustart[j + 1] == ustart[j]:
+            # unsigned indices (all >= 0): no wraparound tests in the loops
+            uj = np.uint64(j)
+            if ustart[uj + 1] == ustart[uj]:
                 continue
             py = y0 + j * h
-            c = i * ny + j
-            a0 = start[c]
-            npair = (start[c + 1] - a0) // 2
-            for q in range(ustart[j], ustart[j + 1]):
-                vu += uhi[q] - ulo[q]
+            c = np.uint64(i * ny + j)
+            a0 = np.uint64(start[c])
+            npair = (start[c + 1] - start[c]) // 2
+            for q in range(ustart[uj], ustart[uj + 1]):
+                uq = np.uint64(q)
+                lo = ulo[uq]
+                hi = uhi[uq]
+                vu += hi - lo
                 in_lo = False
                 in_hi = False
                 for p in range(npair):
-                    za = z[a0 + 2 * p]
-                    zb = z[a0 + 2 * p + 1]
-                    vi += _overlap(za, zb, ulo[q], uhi[q])
-                    if za < ulo[q] < zb:
+                    za = z[a0 + np.uint64(2 * p)]
+                    zb = z[a0 + np.uint64(2 * p + 1)]
+                    vi += _overlap(za, zb, lo, hi)
+                    if za < lo < zb:
                         in_lo = True
-                    if za < uhi[q] < zb:
+                    if za < hi < zb:
                         in_hi = True
                 for e in range(2):
-                    s = uol[q] if e == 0 else uoh[q]
+                    s = np.uint64(uol[uq] if e == 0 else uoh[uq])
                     dx = px - centers[s, 0]
                     dy = py - centers[s, 1]
                     r = radii[s]
                     if rim > 0.0:
-                        iw = 2.0 * smooth_half_chord(px, py, centers, radii, s, rim * r * h)[1]
+                        iw = 2.0 * _smooth_half(r * r - dx * dx - dy * dy, rim * r * h)[1]
                     else:
                         w = np.sqrt(max(r * r - dx * dx - dy * dy, 0.0))
                         iw = 1.0 / (max(w, np.sqrt(0.5 * r * h)) * (1.0 - 0.35 * np.sqrt(min(h / r, 1.0))))
@@ -962,13 +997,13 @@ def _iou_grad(start, z, x0, y0, h, nx, ny, centers, radii, rim):
 
 
 @njit
-def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free):
+def _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free, vs):
     """Minus the column IoU and its gradient for packed ``x = (centres.ravel(), radii)`` (times
     ``move`` where ``free``), as :meth:`msm.fitting.methods.ColumnGrid.value_and_grad` computes
     them from :func:`column_iou_grad` (the same operations in the same order: the same bits)."""
     c = x[: 3 * n].reshape((n, 3))
     r = x[3 * n:].copy()
-    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim)
+    vs, vu, vi, gu, gi = _iou_grad(start, z, x0, y0, h, nx, ny, c, r, rim, vs)
     d = vs + vu - vi
     su = vs + vu
     dd = d * d
@@ -1012,7 +1047,8 @@ def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, f
     xmax = x0 + (nx - 1) * h
     ymax = y0 + (ny - 1) * h
     x = x.copy()
-    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free)
+    vs = _inside_length(start, z)  # the shape's, once
+    f, g = _minus_iou_grad(start, z, x0, y0, h, nx, ny, x, n, rim, move, free, vs)
     S = np.empty((memory + 1, m4))
     Y = np.empty((memory + 1, m4))
     YS = np.empty(memory + 1)
@@ -1062,7 +1098,7 @@ def column_refine(start, z, x0, y0, h, nx, ny, x, n, rim, iters, memory, rmin, f
                 if xn[i] < rmin:  # noqa: PLR1730 (np.maximum's: a NaN stays)
                     xn[i] = rmin
             if _on_grid(xn, n, x0, y0, xmax, ymax):
-                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free)
+                fn, gn = _minus_iou_grad(start, z, x0, y0, h, nx, ny, xn, n, rim, move, free, vs)
                 if fn <= f + 1e-4 * t * gd:
                     found = True
                     break
