@@ -596,6 +596,16 @@ def _wake_due(b, sph_first, pcount, jcount, jlist, pairs, sph_body, pair_q, asle
     return False
 
 
+@njit(inline="always")
+def _finite_state(b, pos, vel):
+    """Are body ``b``'s position and velocity finite?  ``x - x`` is +0 for a finite ``x`` and NaN
+    for an infinite or NaN one, and a sum of +0s is +0 while one NaN makes it NaN: one compare and
+    branch, not six (issue 17)."""
+    z = ((pos[b, 0] - pos[b, 0]) + (pos[b, 1] - pos[b, 1]) + (pos[b, 2] - pos[b, 2])
+         + (vel[b, 0] - vel[b, 0]) + (vel[b, 1] - vel[b, 1]) + (vel[b, 2] - vel[b, 2]))
+    return z == 0.0
+
+
 @njit
 def _worst(bstat):
     """The status of a step: the first failure in body order, else REBUILD, else OK."""
@@ -819,6 +829,35 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
             if (pair_body[b] != 0) != (phase == 1):
                 continue
             # ---- pass 3
+            if active[b] == 0 and was_active[b] == 0 and imp_state[b, S_OPEN] != 1.0 and not record:
+                # a body in free flight, clear of everything this step and the last, no impact open,
+                # no frame to record: what the full pass 3 below does to it, without reading or
+                # writing what it leaves as it is (issue 17).  Its step totals ``bout`` are zero
+                # already (the last step's pass 3 cleared them and nothing touched them, as this
+                # one's would not), and so are the impact state's copies of them (S_FN, S_D, S_DD)
+                # and the sums added to ``diss_total`` (+0, which changes no sum of dissipations:
+                # those start at +0 and never turn -0); no contact events are open or advance
+                bstat[b] = OK
+                force[b, 0] = 0.0
+                force[b, 1] = 0.0
+                force[b, 2] = 0.0
+                torque[b, 0] = 0.0
+                torque[b, 1] = 0.0
+                torque[b, 2] = 0.0
+                _kick_step(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
+                if not _finite_state(b, pos, vel):
+                    bstat[b] = BLOWUP_NAN
+                elif 0.0 > max_overlap_frac:
+                    bstat[b] = BLOWUP_OVERLAP
+                if sl_on:
+                    quiet[b] = 0
+                if skin > 0.0 and bstat[b] == OK:
+                    if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
+                                    torque, gravity, Rm, pos_build, quat_build, sph_first, sph_off):
+                        bstat[b] = REBUILD
+                if bstat[b] == OK and (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2):
+                    bstat[b] = EVENT_FULL
+                continue
             for c in range(N_OUT):
                 bout[b, c] = 0.0
             bstat[b] = OK
@@ -1147,8 +1186,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
             _kick_step(b, 0.5 * dt, vel, Lb, mass, force, torque, gravity, Rm)
             diss_total[b] += bout[b, O_DISS]
             # ---- checks
-            if not (math.isfinite(pos[b, 0]) and math.isfinite(pos[b, 1]) and math.isfinite(pos[b, 2])
-                    and math.isfinite(vel[b, 0]) and math.isfinite(vel[b, 1]) and math.isfinite(vel[b, 2])):
+            if not _finite_state(b, pos, vel):
                 bstat[b] = BLOWUP_NAN
             elif bout[b, O_FRAC] > max_overlap_frac:
                 bstat[b] = BLOWUP_OVERLAP
