@@ -851,10 +851,10 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                     bstat[b] = BLOWUP_OVERLAP
                 if sl_on:
                     quiet[b] = 0
-                if skin > 0.0 and bstat[b] == OK:
-                    if _rebuild_due(b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force,
-                                    torque, gravity, Rm, pos_build, quat_build, sph_first, sph_off):
-                        bstat[b] = REBUILD
+                if skin > 0.0 and bstat[b] == OK and _rebuild_due(
+                        b, dt, skin, pos, quat, vel, Lb, inv_mass, inv_inertia, reach, force, torque, gravity, Rm,
+                        pos_build, quat_build, sph_first, sph_off):
+                    bstat[b] = REBUILD
                 if bstat[b] == OK and (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2):
                     bstat[b] = EVENT_FULL
                 continue
