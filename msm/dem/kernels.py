@@ -63,7 +63,13 @@ def _cos_sin(a):
 def _rot(k, angle, x, y, z, w, l0, l1, l2):
     """Free rotation by ``angle`` about principal axis ``k``: q <- q * (axis k, angle);
     the body-frame angular momentum turns the other way."""
-    c, s = _cos_sin(0.5 * angle)
+    return _rot_half(k, 0.5 * angle, x, y, z, w, l0, l1, l2)
+
+
+@njit
+def _rot_half(k, half, x, y, z, w, l0, l1, l2):
+    """:func:`_rot` by the angle ``2 half``."""
+    c, s = _cos_sin(half)
     cf = c * c - s * s
     sf = 2.0 * s * c
     if k == 0:
@@ -77,6 +83,15 @@ def _rot(k, angle, x, y, z, w, l0, l1, l2):
 
 
 @njit(inline="always")
+def _exact_half(a, l):
+    """Is ``a = (0.5 h) l`` the number ``0.5 (h l)``, bit for bit, given ``0.5 h`` exact?  Where ``l``
+    is zero (both are zeros of the same sign) or ``a`` lies within [2^-1000, 2^1000] (not NaN):
+    scaling by 0.5 is exact in the normal range and commutes with rounding there."""
+    m = abs(a)
+    return (l == 0.0) | ((m >= 2.0 ** -1000) & (m <= 2.0 ** 1000))
+
+
+@njit(inline="always")
 def free_rotation_q(x, y, z, w, l0, l1, l2, i0, i1, i2, h):
     """Torque-free rotation of a rigid body over time ``h``: the symplectic splitting of
     Dullweber, Leimkuhler & McLachlan (1997, J. Chem. Phys. 107:5840), rotations about the
@@ -86,11 +101,33 @@ def free_rotation_q(x, y, z, w, l0, l1, l2, i0, i1, i2, h):
     hx = 0.5 * h / i0
     hy = 0.5 * h / i1
     hz = h / i2
-    x, y, z, w, l0, l1, l2 = _rot(0, hx * l0, x, y, z, w, l0, l1, l2)
-    x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
-    x, y, z, w, l0, l1, l2 = _rot(2, hz * l2, x, y, z, w, l0, l1, l2)
-    x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
-    x, y, z, w, l0, l1, l2 = _rot(0, hx * l0, x, y, z, w, l0, l1, l2)
+    # each turn's half angle 0.5 (h_k l) taken as (0.5 h_k) l: one multiplication fewer on the chain
+    # from one turn's angular momentum to the next turn's angle (issue 17).  The same number where
+    # halving is exact: h_k and the half angle (unless zero) within [2^-1000, 2^1000]; a turn
+    # outside it (never, for a body's h and L) has the five redone as written
+    qx, qy, qz = 0.5 * hx, 0.5 * hy, 0.5 * hz
+    x_, y_, z_, w_, m0, m1, m2 = x, y, z, w, l0, l1, l2
+    a = qx * l0
+    ok = _exact_half(hx, 1.0) & _exact_half(hy, 1.0) & _exact_half(hz, 1.0) & _exact_half(a, l0)
+    x, y, z, w, l0, l1, l2 = _rot_half(0, a, x, y, z, w, l0, l1, l2)
+    a = qy * l1
+    ok = ok & _exact_half(a, l1)
+    x, y, z, w, l0, l1, l2 = _rot_half(1, a, x, y, z, w, l0, l1, l2)
+    a = qz * l2
+    ok = ok & _exact_half(a, l2)
+    x, y, z, w, l0, l1, l2 = _rot_half(2, a, x, y, z, w, l0, l1, l2)
+    a = qy * l1
+    ok = ok & _exact_half(a, l1)
+    x, y, z, w, l0, l1, l2 = _rot_half(1, a, x, y, z, w, l0, l1, l2)
+    a = qx * l0
+    ok = ok & _exact_half(a, l0)
+    x, y, z, w, l0, l1, l2 = _rot_half(0, a, x, y, z, w, l0, l1, l2)
+    if not ok:
+        x, y, z, w, l0, l1, l2 = _rot(0, hx * m0, x_, y_, z_, w_, m0, m1, m2)
+        x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(2, hz * l2, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(1, hy * l1, x, y, z, w, l0, l1, l2)
+        x, y, z, w, l0, l1, l2 = _rot(0, hx * l0, x, y, z, w, l0, l1, l2)
     inv = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)
     return x * inv, y * inv, z * inv, w * inv, l0, l1, l2
 
