@@ -385,7 +385,8 @@ def drop(body, height, *, surface="steel", material="apple", orientation=None, c
                          f"{body.bounding_radius:.3g} m and mass {body.mass:.3g} kg, is "
                          f"{lim.contact_time:.3g} s): check the body's size and units, or give a longer duration")
     # a run of given duration has no rest check between calls: one super-chunk (the recording budget
-    # and the touching / free split still cut it; each call has a fixed cost of ~0.2 ms)
+    # and the touching / free split still cut it; each call costs the unboxing of ~100 arguments and
+    # the Python around it)
     chunk_s = CHUNK_SECONDS if duration is None else max(CHUNK_SECONDS, duration)
     chunk = max(stride, int(math.ceil(chunk_s / dt / stride)) * stride)
     grav = prep["gravity"]

@@ -645,7 +645,7 @@ class Scene:
                     st["impacts"] = np.concatenate([st["impacts"], np.zeros_like(st["impacts"])], axis=0)
                 if until_rest and status in (E.OK, E.REBUILD) and done % check == 0:
                     R.check_packed(st)
-                    vel, Lb, inertia = (R.kernel_arg(st, k) for k in ("vel", "Lb", "inertia"))
+                    vel, Lb, inertia = R.kernel_args(st, ("vel", "Lb", "inertia"))
                     ke = sum(float(E.kinetic_energy(b, vel, Lb, st["mass"], inertia)) for b in range(B))
                     if ke < rest_energy:  # (a rebuild due is left to the next run's start)
                         stopped_at_rest = True

@@ -235,7 +235,14 @@ def pack_bodies(st):
 def kernel_arg(st, k):
     """The state's array ``k`` as the kernels take it (a packed one's wide view, :func:`pack_bodies`;
     :func:`check_packed` first, once per kernel call)."""
-    return st["wide"].get(k, st[k]) if "wide" in st else st[k]
+    return kernel_args(st, (k,))[0]
+
+
+def kernel_args(st, keys):
+    """:func:`kernel_arg` of each of ``keys``, as a list (one look-up of the wide views for all:
+    a step kernel's call takes ~66 arrays)."""
+    wide = st.get("wide", {})
+    return [wide[k] if k in wide else st[k] for k in keys]
 
 
 def check_packed(st):
@@ -639,8 +646,8 @@ def initial_forces(st):
     from . import engine as E
 
     check_packed(st)
-    a = [kernel_arg(st, k) for k in ("pos", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_inertia", "body_mat",
-                                     "force", "torque", "Rm", "vpred", "wpred")]
+    a = kernel_args(st, ("pos", "vel", "Lb", "mass", "inertia", "inv_mass", "inv_inertia", "body_mat",
+                         "force", "torque", "Rm", "vpred", "wpred"))
     E.initial_forces(st["law"], *a, st["sph_first"], st["sph_body"], st["sph_off"], st["sph_rad"],
                      st["sph_x"], st["sph_d"], st["params"], st["pl_point"], st["pl_normal"], st["pl_mat"],
                      st["shear_pl"], st["pairs"], st["pcount"], st["jcount"], st["jlist"], st["curv_idx"],
@@ -723,10 +730,9 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
     st["rec_ctl"][0] = coarse
     st["rec_ctl"][1] = coarse - step0 % coarse
     check_packed(st)
-    wide = st.get("wide", {})  # the kernels' views (kernel_arg, inlined: ~66 arrays a call)
     status, steps, got = kernel(
         n, step0, stride, t0, dt, st["law"], gravity, skin, max_overlap_fraction, gap_steps,
-        n_chunks, bool(skip_far), st["ref_normal"], *[wide[k] if k in wide else st[k] for k in STATE_KEYS],
+        n_chunks, bool(skip_far), st["ref_normal"], *kernel_args(st, STATE_KEYS),
         *[rec[k] for k in REC_KEYS], record_contacts,
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
