@@ -76,3 +76,48 @@ def test_lean_sphere_test_is_exact():
     for k in ("time", "position", "orientation", "velocity", "normal_force", "dissipated_energy"):
         assert np.array_equal(getattr(lean, k), getattr(full, k)), k
     _same_rows(lean.contact_events.rows, full.contact_events.rows)
+
+
+def _lone_body(curvature=None):
+    """One clump thrown spinning into a corner (a floor and a wall): long free flights, bounces
+    off either plane, a rest on the floor."""
+    from msm.dem.scene import Scene
+
+    sc = Scene(name="lone")
+    sc.add_plane((0, 0, 0), (0.0, 0.0, 1.0), material="rigid")
+    sc.add_plane((0.25, 0, 0), (-1.0, 0.0, 0.0), material="wood")
+    sc.add_body(CLUMP, (0.0, 0.0, 0.5), orientation=[10.0, 30.0, 0.0], velocity=(1.2, 0.0, 0.8),
+                angular_velocity=(3.0, -5.0, 2.0), material="rubber_adrub", curvature=curvature)
+    return sc
+
+
+def _capsule():
+    """The clump's true shape, a capsule along x (for the curvature-corrected plane contacts)."""
+    import trimesh
+
+    cap = trimesh.creation.capsule(height=0.09, radius=0.03)
+    cap.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    return cap
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(sleep=True), dict(curvature="capsule")])
+def test_free_flight_runs_are_exact(kw):
+    """A lone body's free flight is stepped in runs (``msm.dem.engine``, issue 17) that do the
+    arithmetic of its steps one by one without the rest of the step; a run needs 8 steps before
+    the next frame.  Recorded every 4 steps (no run can start: the slow reference) the body
+    passes through the same states, bit for bit, at the frames of a run recorded every 1 ms, and
+    its impacts and contact events are the same."""
+    kw = dict(kw)
+    curvature = _capsule() if kw.pop("curvature", None) else None
+    run = dict(dt=5e-6, threads=1, **kw)
+    a = _lone_body(curvature).run(0.7, record_every=1e-3, **run)
+    b = _lone_body(curvature).run(0.7, record_every=2e-5, **run)
+    at = np.flatnonzero(np.isin(b.time, a.time))
+    assert len(at) == len(a.time) > 600
+    for k in ("position", "orientation", "velocity", "normal_force", "dissipated_energy"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)[at]), k
+    assert len(a.impacts[0]) == len(b.impacts[0]) >= 2
+    for i, j in zip(a.impacts[0], b.impacts[0]):
+        np.testing.assert_array_equal([i.t_start, i.t_end, i.peak_normal_force], [j.t_start, j.t_end,
+                                                                                   j.peak_normal_force])
+    _same_rows(a.contact_events.rows, b.contact_events.rows)

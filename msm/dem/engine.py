@@ -106,8 +106,9 @@ import numpy as np
 from .._jit import njit, numba_names
 from .event_kernels import _ev_add, _ev_begin, _ev_end
 from .kernels import (_rot, cap_resistance, contact_centroid, curvature_at, curvature_cell,  # noqa: F401
-                      curvature_lookup, free_rotation, free_rotation_b, kick_b, kinetic_energy, matrix_b,
-                      normal_force, quat_to_matrix, rolling_torque, rotations, tangential_force)
+                      curvature_lookup, free_rotation, free_rotation_b, free_rotation_q, kick_b, kick_q,
+                      kinetic_energy, matrix_b, normal_force, quat_to_matrix, rolling_torque, rotation_matrix,
+                      rotations, tangential_force)
 from .layout import (BLOWUP_NAN, BLOWUP_OVERLAP, EVENT_FULL, I_D0, I_D1, I_EIN, I_EOUT, I_MAXDEF, I_PEAKF,
                      I_PEAKFT, I_PX, I_PY, I_PZ, I_TEND, I_TSTART, I_VIN, I_VIN_COM, I_VOUT, I_VOUT_COM,
                      IMPACT_OVERFLOW, N_EVS, N_HIST, N_OUT, N_Q, O_D, O_DDEEP, O_DISS, O_EL,
@@ -596,6 +597,95 @@ def _wake_due(b, sph_first, pcount, jcount, jlist, pairs, sph_body, pair_q, asle
     return False
 
 
+# a free-flight run (issue 17): at most this many steps at once, the rounding allowance of
+# :func:`_free_run_steps` holding to it; a run shorter than FREE_RUN_MIN steps is not taken
+FREE_RUN_MAX = 1_000_000
+FREE_RUN_MIN = 8
+
+
+@njit(inline="always")
+def _lean_plane(b, p, pos, Rm, pl_point, pl_normal, reach):
+    """Plane ``p`` as a lean body ``b``'s sphere test sees it (body frame): the centre of mass's
+    height above it, its normal turned into the body (three numbers: a sphere's centre at offset
+    ``o`` is ``h + o . n_b`` above it) and the margin a sphere must clear it by beyond its radius
+    (LEAN_MARGIN of the coordinates' size: far above the rounding of either form of the test)."""
+    px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+    nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+    return ((px - pl_point[p, 0]) * nx + (py - pl_point[p, 1]) * ny + (pz - pl_point[p, 2]) * nz,
+            Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz,
+            Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz,
+            Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz,
+            LEAN_MARGIN * (abs(px) + abs(py) + abs(pz) + abs(pl_point[p, 0]) + abs(pl_point[p, 1])
+                           + abs(pl_point[p, 2]) + reach[b]) * (abs(nx) + abs(ny) + abs(nz)))
+
+
+@njit(inline="always")
+def _lean_clear(b, reach_pl, pos, Rm, pl_point, pl_normal, reach, sph_first, sph_off, sph_rad):
+    """Does every sphere of lean body ``b`` clear every plane of the bit mask ``reach_pl`` by
+    more than its radius, as pass 3's lean test tests it?  (Then no sphere touches a plane.)"""
+    for p in range(pl_point.shape[0]):
+        if (reach_pl >> p) & 1 != 0:
+            h, n0, n1, n2, m4 = _lean_plane(b, p, pos, Rm, pl_point, pl_normal, reach)
+            for s in range(sph_first[b], sph_first[b + 1]):
+                g = h + sph_off[s, 0] * n0 + sph_off[s, 1] * n1 + sph_off[s, 2] * n2
+                if not (g - sph_rad[s] > m4):
+                    return False
+    return True
+
+
+@njit(inline="always")
+def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box_h, pl_point, pl_normal, lean,
+                    reach, sph_first, sph_off, sph_rad):
+    """How many of the next ``n_max`` steps body ``b`` surely flies clear of every plane, as pass 1
+    tests it after each of them: its bounding box more than ``BOX_MARGIN`` from each plane, or,
+    ``lean``, each sphere more than its radius and the lean margin (:func:`_lean_plane`).  In free
+    flight, over ``k`` steps, the centre of mass moves at most ``k dt |v| + |g| (k dt)^2`` (twice
+    the leapfrog's ``k dt |v| + |g| (k dt)^2 / 2``) and the body turns by at most ``k dt |L| /
+    I_min``, which moves no point within ``rb`` of the centre (the box's ``|box_c| + |box_h|``, the
+    spheres' centres' ``reach``) by more than that angle times ``rb``.  The allowance of 1 um plus
+    1e-9 of the coordinates' size covers the rounding of either test, the growth of the lean
+    margin and the rounding of a million drifts many times.  0 when that cannot be shown (or a
+    number is not finite)."""
+    if lean:
+        rb = reach[b]
+    else:
+        rb = (math.sqrt(box_c[b, 0] ** 2 + box_c[b, 1] ** 2 + box_c[b, 2] ** 2)
+              + math.sqrt(box_h[b, 0] ** 2 + box_h[b, 1] ** 2 + box_h[b, 2] ** 2))
+    i_min = min(inertia[b, 0], min(inertia[b, 1], inertia[b, 2]))
+    spin = math.sqrt(Lb[b, 0] ** 2 + Lb[b, 1] ** 2 + Lb[b, 2] ** 2) / i_min * (1.0 + 1e-6)
+    a = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2) * dt * dt
+    v = (math.sqrt(vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2) + spin * rb) * dt
+    px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+    bx = px + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
+    by = py + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
+    bz = pz + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
+    kf = float(n_max)
+    for p in range(pl_point.shape[0]):
+        nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
+        size = (abs(px) + abs(py) + abs(pz) + abs(pl_point[p, 0]) + abs(pl_point[p, 1]) + abs(pl_point[p, 2])
+                + rb + abs(box_c[b, 0]) + abs(box_c[b, 1]) + abs(box_c[b, 2]))
+        if lean:
+            h, n0, n1, n2, m4 = _lean_plane(b, p, pos, Rm, pl_point, pl_normal, reach)
+            room = math.inf
+            for s in range(sph_first[b], sph_first[b + 1]):
+                room = min(room, h + sph_off[s, 0] * n0 + sph_off[s, 1] * n1 + sph_off[s, 2] * n2 - sph_rad[s])
+            room -= m4
+        else:
+            gap = (bx - pl_point[p, 0]) * nx + (by - pl_point[p, 1]) * ny + (bz - pl_point[p, 2]) * nz
+            ext = (abs(Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz) * box_h[b, 0]
+                   + abs(Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz) * box_h[b, 1]
+                   + abs(Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz) * box_h[b, 2])
+            room = gap - ext - BOX_MARGIN
+        room -= 1e-6 + 1e-9 * size
+        if not (room > 0.0):  # (NaN too)
+            return 0
+        if a > 0.0 or v > 0.0:  # the largest k with a k^2 + v k <= room
+            kf = min(kf, 2.0 * room / (v + math.sqrt(v * v + 4.0 * a * room)))
+    if not (kf >= 1.0):
+        return 0
+    return int(min(kf, float(n_max)))
+
+
 @njit(inline="always")
 def _finite_state(b, pos, vel):
     """Are body ``b``'s position and velocity finite?  ``x - x`` is +0 for a finite ``x`` and NaN
@@ -622,38 +712,47 @@ def _kick_step(b, h, vel, Lb, mass, force, torque, gravity, Rm):
     ``Lb`` is not: ``Lb + h R^T 0`` is ``Lb`` bit for bit there (adding a signed zero changes
     no nonzero number), and the free flight's angular momentum then waits for no rotation
     matrix (the matrix of the step's turn: a chain of ~40 dependent operations a step)."""
-    if (torque[b, 0] == 0.0 and torque[b, 1] == 0.0 and torque[b, 2] == 0.0
-            and Lb[b, 0] != 0.0 and Lb[b, 1] != 0.0 and Lb[b, 2] != 0.0):
-        hm = h / mass[b]
-        vel[b, 0] += hm * force[b, 0] + h * gravity[0]
-        vel[b, 1] += hm * force[b, 1] + h * gravity[1]
-        vel[b, 2] += hm * force[b, 2] + h * gravity[2]
-    else:
-        kick_b(b, h, vel, Lb, mass, force, torque, gravity, Rm)
+    vel[b, 0], vel[b, 1], vel[b, 2], Lb[b, 0], Lb[b, 1], Lb[b, 2] = kick_q(
+        h, mass[b], force[b, 0], force[b, 1], force[b, 2], torque[b, 0], torque[b, 1], torque[b, 2],
+        gravity[0], gravity[1], gravity[2], vel[b, 0], vel[b, 1], vel[b, 2], Lb[b, 0], Lb[b, 1], Lb[b, 2],
+        Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2], Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2], Rm[b, 2, 0], Rm[b, 2, 1],
+        Rm[b, 2, 2], _turns(torque[b, 0], torque[b, 1], torque[b, 2], Lb[b, 0], Lb[b, 1], Lb[b, 2]))
 
 
 @njit(inline="always")
-def _turn_step(b, quat, Lb, inertia, h):
-    """:func:`free_rotation_b`; a body whose angular momentum is +0 (a drop without spin,
+def _turns(tx, ty, tz, l0, l1, l2):
+    """Does a kick by the torque ``t`` change the angular momentum ``l``?  (No where the torque is
+    zero and ``l`` is not: see :func:`_kick_step`.)"""
+    return not (tx == 0.0 and ty == 0.0 and tz == 0.0 and l0 != 0.0 and l1 != 0.0 and l2 != 0.0)
+
+
+@njit(inline="always")
+def _turn_q(x, y, z, w, l0, l1, l2, i0, i1, i2, h):
+    """:func:`free_rotation_q`; a body whose angular momentum is +0 (a drop without spin,
     until its first contact) makes its five turns by the angle +0 (``h / i * (+0)``) written
     as the literal: the same arithmetic on the same values bit for bit, with the cosines and
     sines folded (the quaternion then waits for no chain of trigonometric polynomials, ~60
     dependent operations a step)."""
-    if (Lb[b, 0] == 0.0 and Lb[b, 1] == 0.0 and Lb[b, 2] == 0.0 and math.copysign(1.0, Lb[b, 0]) > 0.0
-            and math.copysign(1.0, Lb[b, 1]) > 0.0 and math.copysign(1.0, Lb[b, 2]) > 0.0
-            and h > 0.0 and h < 1e300 * inertia[b, 0] and h < 1e300 * inertia[b, 1]
-            and h < 1e300 * inertia[b, 2]):  # (then h / i is finite and positive: h / i * (+0) is +0)
-        x, y, z, w = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+    if (l0 == 0.0 and l1 == 0.0 and l2 == 0.0 and math.copysign(1.0, l0) > 0.0
+            and math.copysign(1.0, l1) > 0.0 and math.copysign(1.0, l2) > 0.0
+            and h > 0.0 and h < 1e300 * i0 and h < 1e300 * i1
+            and h < 1e300 * i2):  # (then h / i is finite and positive: h / i * (+0) is +0)
         x, y, z, w, l0, l1, l2 = _rot(0, 0.0, x, y, z, w, 0.0, 0.0, 0.0)
         x, y, z, w, l0, l1, l2 = _rot(1, 0.0, x, y, z, w, l0, l1, l2)
         x, y, z, w, l0, l1, l2 = _rot(2, 0.0, x, y, z, w, l0, l1, l2)
         x, y, z, w, l0, l1, l2 = _rot(1, 0.0, x, y, z, w, l0, l1, l2)
         x, y, z, w, l0, l1, l2 = _rot(0, 0.0, x, y, z, w, l0, l1, l2)
         inv = 1.0 / math.sqrt(x * x + y * y + z * z + w * w)  # (free_rotation_q's normalisation)
-        quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = x * inv, y * inv, z * inv, w * inv
-        Lb[b, 0], Lb[b, 1], Lb[b, 2] = l0, l1, l2
-    else:
-        free_rotation_b(b, quat, Lb, inertia, h)
+        return x * inv, y * inv, z * inv, w * inv, l0, l1, l2
+    return free_rotation_q(x, y, z, w, l0, l1, l2, i0, i1, i2, h)
+
+
+@njit(inline="always")
+def _turn_step(b, quat, Lb, inertia, h):
+    """:func:`_turn_q` of body ``b`` in place."""
+    quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3], Lb[b, 0], Lb[b, 1], Lb[b, 2] = _turn_q(
+        quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3], Lb[b, 0], Lb[b, 1], Lb[b, 2],
+        inertia[b, 0], inertia[b, 1], inertia[b, 2], h)
 
 
 # without NRT: no atomic reference counts of the ~100 arrays it handles.  numba counts an
@@ -726,8 +825,79 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
     P = pl_point.shape[0]
     pair_id, seq_body, seq_phase, seq_pairs = blk[1], blk[2], blk[3], blk[4]
     lo, hi = (0, seq_body.shape[0]) if whole_step else (b0, b1)
+    free_ok = (own_end and not whole_step and phase0 == 0 and hi - lo == 1 and not has_motion and not has_mesh
+               and skin <= 0.0 and skip_far and not (0.0 > max_overlap_frac))
     phase = phase0
-    for it in range(n_inner):
+    it = 0
+    while it < n_inner:
+        if (free_ok and countdown > FREE_RUN_MIN and n_inner - it > FREE_RUN_MIN):
+            # ---- a free-flight run (issue 17): the one body of a call without pairs, mesh, moving
+            # surfaces or lists, clear of everything this step and the last, no impact open, no
+            # force on it, and its box shown clear of every plane for k steps (no frame due among
+            # them): those k steps are the arithmetic its pass 1 and free-flight pass 3 would do
+            # (the same helpers on the same numbers, in the same order), without the rest of the
+            # step (flags, tests whose outcome is known, the end-of-step bookkeeping per step)
+            b = border[lo]
+            if (near_list[b] == 0 and pair_body[b] == 0 and was_active[b] == 0 and imp_state[b, S_OPEN] != 1.0
+                    and (not sl_on or (asleep[b] == 0 and quiet[b] == 0))
+                    and force[b, 0] == 0.0 and force[b, 1] == 0.0 and force[b, 2] == 0.0
+                    and torque[b, 0] == 0.0 and torque[b, 1] == 0.0 and torque[b, 2] == 0.0
+                    and not (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2)):
+                k = _free_run_steps(b, min(countdown - 1, n_inner - it, FREE_RUN_MAX), dt, gravity, pos, vel, Lb,
+                                    inertia, Rm, box_c, box_h, pl_point, pl_normal,
+                                    curv_idx[b] < 0 and not has_mesh and pair_body[b] == 0
+                                    and P <= min(63, mscr[0].shape[1]), reach, sph_first, sph_off, sph_rad)
+                if k >= FREE_RUN_MIN:
+                    active[b] = 0
+                    bstat[b] = OK
+                    # the body's numbers held as numbers for the run (no array between the steps)
+                    m, h2 = mass[b], 0.5 * dt
+                    fx, fy, fz = force[b, 0], force[b, 1], force[b, 2]
+                    tx, ty, tz = torque[b, 0], torque[b, 1], torque[b, 2]
+                    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+                    i0, i1, i2 = inertia[b, 0], inertia[b, 1], inertia[b, 2]
+                    px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+                    vx, vy, vz = vel[b, 0], vel[b, 1], vel[b, 2]
+                    qx, qy, qz, qw = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+                    l0, l1, l2 = Lb[b, 0], Lb[b, 1], Lb[b, 2]
+                    r00, r01, r02 = Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2]
+                    r10, r11, r12 = Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2]
+                    r20, r21, r22 = Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2]
+                    sparse, c1 = rec_ctl[0], rec_ctl[1]
+                    done = k
+                    for j in range(k):
+                        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1,
+                                                        l2, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                        _turns(tx, ty, tz, l0, l1, l2))
+                        px += dt * vx
+                        py += dt * vy
+                        pz += dt * vz
+                        qx, qy, qz, qw, l0, l1, l2 = _turn_q(qx, qy, qz, qw, l0, l1, l2, i0, i1, i2, dt)
+                        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qx, qy, qz, qw)
+                        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1,
+                                                        l2, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                        _turns(tx, ty, tz, l0, l1, l2))
+                        if sparse > stride:  # (_end_step of a step without a frame)
+                            c1 -= 1
+                            if c1 <= 0:
+                                c1 = sparse
+                        if not ((px - px) + (py - py) + (pz - pz) + (vx - vx) + (vy - vy) + (vz - vz) == 0.0):
+                            done = j + 1  # (_finite_state)
+                            break
+                    pos[b, 0], pos[b, 1], pos[b, 2] = px, py, pz
+                    vel[b, 0], vel[b, 1], vel[b, 2] = vx, vy, vz
+                    quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = qx, qy, qz, qw
+                    Lb[b, 0], Lb[b, 1], Lb[b, 2] = l0, l1, l2
+                    Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2] = r00, r01, r02
+                    Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2] = r10, r11, r12
+                    Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2] = r20, r21, r22
+                    rec_ctl[1] = c1
+                    countdown -= done
+                    if done < k:
+                        bstat[b] = BLOWUP_NAN
+                        return BLOWUP_NAN, it + done, nrec, countdown
+                    it += k
+                    continue
         t = t0 + (s0 + it + 1) * dt
         record = countdown == 1
         if has_motion and own_end:
@@ -803,6 +973,16 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                         if gap - ext < BOX_MARGIN:
                             act = True
                             break
+                    # a lean body (see pass 3) whose box reaches a plane but whose spheres all clear
+                    # every plane, as its pass 3 would find (the same test on the same numbers: such a
+                    # body meets every plane there), has no contact: it stays inactive.  The box of a
+                    # rod turned across its fall dips below the plane long before an end sphere
+                    # touches (issue 17: the clump of bench_drop.py spends half its flights so)
+                    if (act and curv_idx[b] < 0 and not has_mesh and pair_body[b] == 0
+                            and P <= min(63, mscr[0].shape[1])
+                            and _lean_clear(b, np.int64(-1), pos, Rm, pl_point, pl_normal, reach, sph_first, sph_off,
+                                            sph_rad)):
+                        act = False
                 active[b] = 1 if act else 0
                 if act:
                     # velocity-dependent forces see the velocity predicted at the full step (the
@@ -915,15 +1095,9 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                 lean = ci < 0 and not has_mesh and pair_body[b] == 0 and P <= mscr[0].shape[1]
                 if lean:
                     lsc = mscr[0][get_thread_id()]
-                    lpx, lpy, lpz = pos[b, 0], pos[b, 1], pos[b, 2]
                     for p in range(P):
-                        nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
-                        lsc[p, 0] = (lpx - pl_point[p, 0]) * nx + (lpy - pl_point[p, 1]) * ny + (lpz - pl_point[p, 2]) * nz
-                        lsc[p, 1] = Rm[b, 0, 0] * nx + Rm[b, 1, 0] * ny + Rm[b, 2, 0] * nz
-                        lsc[p, 2] = Rm[b, 0, 1] * nx + Rm[b, 1, 1] * ny + Rm[b, 2, 1] * nz
-                        lsc[p, 3] = Rm[b, 0, 2] * nx + Rm[b, 1, 2] * ny + Rm[b, 2, 2] * nz
-                        lsc[p, 4] = LEAN_MARGIN * (abs(lpx) + abs(lpy) + abs(lpz) + abs(pl_point[p, 0]) + abs(pl_point[p, 1])
-                                                   + abs(pl_point[p, 2]) + reach[b]) * (abs(nx) + abs(ny) + abs(nz))
+                        lsc[p, 0], lsc[p, 1], lsc[p, 2], lsc[p, 3], lsc[p, 4] = _lean_plane(b, p, pos, Rm, pl_point,
+                                                                                          pl_normal, reach)
                 for s in range(sph_first[b], sph_first[b + 1]):
                     if lean:
                         ox, oy, oz = sph_off[s, 0], sph_off[s, 1], sph_off[s, 2]
@@ -1231,6 +1405,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
             nrec, countdown, worst = _end_step(record, t, rec_time, nrec, countdown, stride, bstat, busy, rec_ctl)
             if worst != OK:
                 return worst, it + 1, nrec, countdown
+        it += 1
     return OK, n_inner, nrec, countdown
 
 

@@ -148,15 +148,29 @@ def free_rotation(q, L, inertia, h):
 
 
 @njit(inline="always")
+def kick_q(h, mass, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1, l2,
+           r00, r01, r02, r10, r11, r12, r20, r21, r22, turn):
+    """Half kick over ``h`` of one body, on numbers: v += h (F / m + g) and, with ``turn``,
+    L += h R^T M (``L`` body frame, ``R`` row-major); returns the new (v, L)."""
+    hm = h / mass
+    vx += hm * fx + h * gx
+    vy += hm * fy + h * gy
+    vz += hm * fz + h * gz
+    if turn:
+        l0 += h * (r00 * tx + r10 * ty + r20 * tz)
+        l1 += h * (r01 * tx + r11 * ty + r21 * tz)
+        l2 += h * (r02 * tx + r12 * ty + r22 * tz)
+    return vx, vy, vz, l0, l1, l2
+
+
+@njit(inline="always")
 def kick_b(b, h, vel, Lb, mass, force, torque, gravity, Rm):
     """Half kick of body ``b`` over ``h``: v += h (F / m + g), Lb += h R^T M."""
-    hm = h / mass[b]
-    vel[b, 0] += hm * force[b, 0] + h * gravity[0]
-    vel[b, 1] += hm * force[b, 1] + h * gravity[1]
-    vel[b, 2] += hm * force[b, 2] + h * gravity[2]
-    Lb[b, 0] += h * (Rm[b, 0, 0] * torque[b, 0] + Rm[b, 1, 0] * torque[b, 1] + Rm[b, 2, 0] * torque[b, 2])
-    Lb[b, 1] += h * (Rm[b, 0, 1] * torque[b, 0] + Rm[b, 1, 1] * torque[b, 1] + Rm[b, 2, 1] * torque[b, 2])
-    Lb[b, 2] += h * (Rm[b, 0, 2] * torque[b, 0] + Rm[b, 1, 2] * torque[b, 1] + Rm[b, 2, 2] * torque[b, 2])
+    vel[b, 0], vel[b, 1], vel[b, 2], Lb[b, 0], Lb[b, 1], Lb[b, 2] = kick_q(
+        h, mass[b], force[b, 0], force[b, 1], force[b, 2], torque[b, 0], torque[b, 1], torque[b, 2],
+        gravity[0], gravity[1], gravity[2], vel[b, 0], vel[b, 1], vel[b, 2], Lb[b, 0], Lb[b, 1], Lb[b, 2],
+        Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2], Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2], Rm[b, 2, 0], Rm[b, 2, 1],
+        Rm[b, 2, 2], True)
 
 
 @njit(inline="always")
