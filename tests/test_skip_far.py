@@ -121,3 +121,40 @@ def test_free_flight_runs_are_exact(kw):
         np.testing.assert_array_equal([i.t_start, i.t_end, i.peak_normal_force], [j.t_start, j.t_end,
                                                                                    j.peak_normal_force])
     _same_rows(a.contact_events.rows, b.contact_events.rows)
+
+
+def _many():
+    """Clumps thrown across a floor and a wall: two collide in the air (pairs, lists), the others
+    fly alone, bounce and settle."""
+    from msm.dem.scene import Scene
+
+    sc = Scene(name="many")
+    sc.add_plane((0, 0, 0), (0.0, 0.0, 1.0), material="rigid")
+    sc.add_plane((0.6, 0, 0), (-1.0, 0.0, 0.0), material="wood")
+    sc.add_body(CLUMP, (-0.2, 0.0, 0.4), orientation=[0.0, 20.0, 0.0], velocity=(1.5, 0.0, 0.5),
+                angular_velocity=(0.0, 4.0, 1.0), material="rubber_adrub")
+    sc.add_body(CLUMP, (0.2, 0.0, 0.4), orientation=[0.0, -20.0, 0.0], velocity=(-1.5, 0.0, 0.5),
+                angular_velocity=(1.0, -4.0, 0.0), material="rubber_adrub")
+    for i in range(4):
+        sc.add_body(CLUMP, (-0.3 + 0.25 * i, 0.5, 0.2 + 0.1 * i), orientation=[10.0 * i, 30.0, 0.0],
+                    velocity=(0.8, 0.3, 1.0), angular_velocity=(3.0, -5.0, 2.0 * i), material="rubber_adrub")
+    return sc
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(sleep=True), dict(skin=0.002)])
+def test_lazy_bodies_are_exact(kw):
+    """In a scene, a body in free flight is lazy (``msm.dem.engine``, issue 17): skipped while its
+    run lasts and brought up to date when the run ends, before a frame, at a list rebuild and at
+    the end of a call; a run needs 8 steps before the next frame.  Recorded every 4 steps (no body
+    is ever lazy: the slow reference) the bodies pass through the same states, bit for bit, at the
+    frames of a run recorded every 1 ms, with the same impacts and contact events."""
+    run = dict(dt=5e-6, threads=1, **kw)
+    a = _many().run(0.6, record_every=1e-3, **run)
+    b = _many().run(0.6, record_every=2e-5, **run)
+    at = np.flatnonzero(np.isin(b.time, a.time))
+    assert len(at) == len(a.time) > 500
+    for k in ("position", "orientation", "velocity", "normal_force", "dissipated_energy"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)[at]), k
+    assert sum(len(i) for i in a.impacts) == sum(len(i) for i in b.impacts) >= 8
+    assert (a.contact_events.rows["partner_kind"] == "body").any()  # (clump-clump contacts happen)
+    _same_rows(a.contact_events.rows, b.contact_events.rows)

@@ -97,6 +97,6 @@ ARGS = (
     ('rec_spoint', 'float64[:, :, ::1]'),
     ('record_contacts', 'boolean'),
     ('motd', 'Tuple((boolean, float64[:, :, ::1], float64[:, ::1], float64[::1], float64[:, ::1], float64[:, ::1], int64[:, ::1], boolean, float64[:, ::1], float64[::1], float64[::1], float64[:, ::1],))'),
-    ('sld', 'Tuple((boolean, int8[::1], int8[::1], int64[::1], float64[::1], int64, int8[::1], float64[::1], int64[::1],))'),
+    ('sld', 'Tuple((boolean, int8[::1], int8[::1], int64[::1], float64[::1], int64, int8[::1], float64[::1], int64[::1], int64[:, ::1],))'),
     ('blk', 'Tuple((int64[::1], int64[::1], int64[::1], int64[::1], int64[::1],))'),
 )

@@ -635,7 +635,7 @@ def _lean_clear(b, reach_pl, pos, Rm, pl_point, pl_normal, reach, sph_first, sph
 
 @njit(inline="always")
 def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box_h, pl_point, pl_normal, lean,
-                    reach, sph_first, sph_off, sph_rad):
+                    reach, sph_first, sph_off, sph_rad, skin, quat, pos_build, quat_build):
     """How many of the next ``n_max`` steps body ``b`` surely flies clear of every plane, as pass 1
     tests it after each of them: its bounding box more than ``BOX_MARGIN`` from each plane, or,
     ``lean``, each sphere more than its radius and the lean margin (:func:`_lean_plane`).  In free
@@ -644,8 +644,11 @@ def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box
     I_min``, which moves no point within ``rb`` of the centre (the box's ``|box_c| + |box_h|``, the
     spheres' centres' ``reach``) by more than that angle times ``rb``.  The allowance of 1 um plus
     1e-9 of the coordinates' size covers the rounding of either test, the growth of the lean
-    margin and the rounding of a million drifts many times.  0 when that cannot be shown (or a
-    number is not finite)."""
+    margin and the rounding of a million drifts many times.  With lists (``skin`` > 0) also none
+    of those steps' :func:`_rebuild_due`: the displacement since the build, ``|dp| + 2 reach
+    sin(angle / 2)``, grows by at most the same motion (sin is 1-Lipschitz), and the drift term
+    ``dt (|v| + reach |w|)`` by ``k dt^2 |g|``.  0 when that cannot be shown (or a number is not
+    finite)."""
     if lean:
         rb = reach[b]
     else:
@@ -681,9 +684,99 @@ def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box
             return 0
         if a > 0.0 or v > 0.0:  # the largest k with a k^2 + v k <= room
             kf = min(kf, 2.0 * room / (v + math.sqrt(v * v + 4.0 * a * room)))
+    if skin > 0.0:  # a k^2 + (v + a) k <= h - (disp + dt (|v| + reach |w|) + a) - allowance
+        w = spin * reach[b] * dt
+        u = math.sqrt(vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2) * dt
+        ex, ey, ez = px - pos_build[b, 0], py - pos_build[b, 1], pz - pos_build[b, 2]
+        qd = (quat[b, 0] * quat_build[b, 0] + quat[b, 1] * quat_build[b, 1]
+              + quat[b, 2] * quat_build[b, 2] + quat[b, 3] * quat_build[b, 3])
+        disp = math.sqrt(ex * ex + ey * ey + ez * ez) + 2.0 * reach[b] * math.sqrt(max(0.0, 1.0 - qd * qd))
+        room = (0.5 * skin * (1.0 - 1e-9) - 1e-12 * (abs(px) + abs(py) + abs(pz) + reach[b])
+                - (disp + u + w + a))
+        if not (room > 0.0):
+            return 0
+        c = u + w + a
+        if c > 0.0:  # (c >= a > 0 under gravity)
+            kf = min(kf, 2.0 * room / (c + math.sqrt(c * c + 4.0 * a * room)))
     if not (kf >= 1.0):
         return 0
     return int(min(kf, float(n_max)))
+
+
+@njit(inline="always")
+def _free_run(b, k, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm):
+    """``k`` steps of body ``b`` in free flight, as numbers (no array between the steps): the kick,
+    drift, turn and matrix of its pass 1 and the kick of its free-flight pass 3, the same helpers
+    (kick_q, _turn_q, rotation_matrix) on the same values in the same order as those passes.
+    Returns the steps done and whether the state stayed finite (:func:`_finite_state` after each;
+    the run stops at the first step that leaves it not finite)."""
+    m, h2 = mass[b], 0.5 * dt
+    fx, fy, fz = force[b, 0], force[b, 1], force[b, 2]
+    tx, ty, tz = torque[b, 0], torque[b, 1], torque[b, 2]
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+    i0, i1, i2 = inertia[b, 0], inertia[b, 1], inertia[b, 2]
+    px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
+    vx, vy, vz = vel[b, 0], vel[b, 1], vel[b, 2]
+    qx, qy, qz, qw = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
+    l0, l1, l2 = Lb[b, 0], Lb[b, 1], Lb[b, 2]
+    r00, r01, r02 = Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2]
+    r10, r11, r12 = Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2]
+    r20, r21, r22 = Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2]
+    done = k
+    finite = True
+    for j in range(k):
+        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1, l2,
+                                        r00, r01, r02, r10, r11, r12, r20, r21, r22, _turns(tx, ty, tz, l0, l1, l2))
+        px += dt * vx
+        py += dt * vy
+        pz += dt * vz
+        qx, qy, qz, qw, l0, l1, l2 = _turn_q(qx, qy, qz, qw, l0, l1, l2, i0, i1, i2, dt)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qx, qy, qz, qw)
+        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1, l2,
+                                        r00, r01, r02, r10, r11, r12, r20, r21, r22, _turns(tx, ty, tz, l0, l1, l2))
+        if not ((px - px) + (py - py) + (pz - pz) + (vx - vx) + (vy - vy) + (vz - vz) == 0.0):  # (_finite_state)
+            done = j + 1
+            finite = False
+            break
+    pos[b, 0], pos[b, 1], pos[b, 2] = px, py, pz
+    vel[b, 0], vel[b, 1], vel[b, 2] = vx, vy, vz
+    quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = qx, qy, qz, qw
+    Lb[b, 0], Lb[b, 1], Lb[b, 2] = l0, l1, l2
+    Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2] = r00, r01, r02
+    Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2] = r10, r11, r12
+    Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2] = r20, r21, r22
+    return done, finite
+
+
+@njit(inline="always")
+def _free_to_run(b, near_list, pair_body, was_active, imp_state, sl_on, asleep, quiet, force, torque, ev_n,
+                 ev_key, ev_out):
+    """Is body ``b`` (before a step) in the free flight a run takes: no pairs or mesh candidates,
+    clear of everything at its last step and the one before, no impact open, awake and not
+    quiet, no force or torque on it, room for its events (what the free-flight pass 3 asks)?"""
+    return (near_list[b] == 0 and pair_body[b] == 0 and was_active[b] == 0 and imp_state[b, S_OPEN] != 1.0
+            and (not sl_on or (asleep[b] == 0 and quiet[b] == 0))
+            and force[b, 0] == 0.0 and force[b, 1] == 0.0 and force[b, 2] == 0.0
+            and torque[b, 0] == 0.0 and torque[b, 1] == 0.0 and torque[b, 2] == 0.0
+            and not (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2))
+
+
+@njit(inline="always")
+def _wake_lazy(upto, lazy, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm, bstat):
+    """Bring every lazy body (``lazy[b]`` = (first step, end step) of its run, ``end > first``)
+    to the state before step ``upto``: its run of ``upto - first`` steps (no more than it was
+    shown free for).  False when a run left a state not finite (``bstat`` BLOWUP_NAN)."""
+    ok = True
+    for b in range(lazy.shape[0]):
+        if lazy[b, 1] > lazy[b, 0]:
+            done, finite = _free_run(b, upto - lazy[b, 0], dt, gravity, pos, vel, quat, Lb, mass, inertia, force,
+                                     torque, Rm)
+            lazy[b, 0] = 0
+            lazy[b, 1] = 0
+            if not finite:
+                bstat[b] = BLOWUP_NAN
+                ok = False
+    return ok
 
 
 @njit(inline="always")
@@ -790,7 +883,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
     ``msh_tab`` (K, 18); a sphere meets it at its mesh-frame centre
     ``sph_xm[s] = c + R^T (x - o)`` (``c`` = ``msh_c``), the contacts turned back to the world.
 
-    ``sld`` (sl_on, asleep, sl_wake, quiet, sleep_v2, sl_n, busy, rec_v2, rec_ctl): sleeping
+    ``sld`` (sl_on, asleep, sl_wake, quiet, sleep_v2, sl_n, busy, rec_v2, rec_ctl, lazy): sleeping
     bodies and adaptive recording (issue 14).  With ``sl_on`` a body that has touched something
     with its points slower than ``sqrt(sleep_v2[b])`` (m/s; :func:`_rest_speed2`) for ``sl_n``
     steps (``quiet`` (B,) int64), with every body it touches as quiet and no moving surface
@@ -820,13 +913,18 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
      msh_c, sph_xm) = motd
     ev_key, ev_slot, ev_out, ev_n, ev_lost, feat_owner, sph_body, ev_par, ev_nopen = evd
     ev_cycle = ev_par[0]
-    sl_on, asleep, sl_wake, quiet, sleep_v2, sl_n, busy, rec_v2, rec_ctl = sld
+    sl_on, asleep, sl_wake, quiet, sleep_v2, sl_n, busy, rec_v2, rec_ctl, lazy = sld
     ev_on = ev_par[1] != 0.0  # contact events kept (msm.dem.events)
     P = pl_point.shape[0]
     pair_id, seq_body, seq_phase, seq_pairs = blk[1], blk[2], blk[3], blk[4]
     lo, hi = (0, seq_body.shape[0]) if whole_step else (b0, b1)
-    free_ok = (own_end and not whole_step and phase0 == 0 and hi - lo == 1 and not has_motion and not has_mesh
-               and skin <= 0.0 and skip_far and not (0.0 > max_overlap_frac))
+    # free-flight runs (issue 17): the serial kernel, surfaces at rest, no mesh.  The one body of a
+    # call without pairs runs whole steps; with more bodies a body in a run is "lazy": skipped
+    # while its run lasts and brought up to date when it ends, before a frame, at a return
+    run_ok = own_end and not has_motion and not has_mesh and skip_far and not (0.0 > max_overlap_frac)
+    free_ok = run_ok and not whole_step and phase0 == 0 and hi - lo == 1
+    lazy_ok = run_ok and not free_ok and lazy.shape[0] == pos.shape[0]
+    lean_ok = not has_mesh and P <= min(63, mscr[0].shape[1])  # (with curv_idx < 0 and no pairs: pass 3's lean)
     phase = phase0
     it = 0
     while it < n_inner:
@@ -838,62 +936,25 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
             # (the same helpers on the same numbers, in the same order), without the rest of the
             # step (flags, tests whose outcome is known, the end-of-step bookkeeping per step)
             b = border[lo]
-            if (near_list[b] == 0 and pair_body[b] == 0 and was_active[b] == 0 and imp_state[b, S_OPEN] != 1.0
-                    and (not sl_on or (asleep[b] == 0 and quiet[b] == 0))
-                    and force[b, 0] == 0.0 and force[b, 1] == 0.0 and force[b, 2] == 0.0
-                    and torque[b, 0] == 0.0 and torque[b, 1] == 0.0 and torque[b, 2] == 0.0
-                    and not (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2)):
+            if _free_to_run(b, near_list, pair_body, was_active, imp_state, sl_on, asleep, quiet, force, torque,
+                            ev_n, ev_key, ev_out):
                 k = _free_run_steps(b, min(countdown - 1, n_inner - it, FREE_RUN_MAX), dt, gravity, pos, vel, Lb,
-                                    inertia, Rm, box_c, box_h, pl_point, pl_normal,
-                                    curv_idx[b] < 0 and not has_mesh and pair_body[b] == 0
-                                    and P <= min(63, mscr[0].shape[1]), reach, sph_first, sph_off, sph_rad)
+                                    inertia, Rm, box_c, box_h, pl_point, pl_normal, lean_ok and curv_idx[b] < 0
+                                    and pair_body[b] == 0, reach, sph_first, sph_off, sph_rad, skin, quat,
+                                    pos_build, quat_build)
                 if k >= FREE_RUN_MIN:
                     active[b] = 0
                     bstat[b] = OK
-                    # the body's numbers held as numbers for the run (no array between the steps)
-                    m, h2 = mass[b], 0.5 * dt
-                    fx, fy, fz = force[b, 0], force[b, 1], force[b, 2]
-                    tx, ty, tz = torque[b, 0], torque[b, 1], torque[b, 2]
-                    gx, gy, gz = gravity[0], gravity[1], gravity[2]
-                    i0, i1, i2 = inertia[b, 0], inertia[b, 1], inertia[b, 2]
-                    px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
-                    vx, vy, vz = vel[b, 0], vel[b, 1], vel[b, 2]
-                    qx, qy, qz, qw = quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3]
-                    l0, l1, l2 = Lb[b, 0], Lb[b, 1], Lb[b, 2]
-                    r00, r01, r02 = Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2]
-                    r10, r11, r12 = Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2]
-                    r20, r21, r22 = Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2]
-                    sparse, c1 = rec_ctl[0], rec_ctl[1]
-                    done = k
-                    for j in range(k):
-                        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1,
-                                                        l2, r00, r01, r02, r10, r11, r12, r20, r21, r22,
-                                                        _turns(tx, ty, tz, l0, l1, l2))
-                        px += dt * vx
-                        py += dt * vy
-                        pz += dt * vz
-                        qx, qy, qz, qw, l0, l1, l2 = _turn_q(qx, qy, qz, qw, l0, l1, l2, i0, i1, i2, dt)
-                        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qx, qy, qz, qw)
-                        vx, vy, vz, l0, l1, l2 = kick_q(h2, m, fx, fy, fz, tx, ty, tz, gx, gy, gz, vx, vy, vz, l0, l1,
-                                                        l2, r00, r01, r02, r10, r11, r12, r20, r21, r22,
-                                                        _turns(tx, ty, tz, l0, l1, l2))
-                        if sparse > stride:  # (_end_step of a step without a frame)
-                            c1 -= 1
-                            if c1 <= 0:
-                                c1 = sparse
-                        if not ((px - px) + (py - py) + (pz - pz) + (vx - vx) + (vy - vy) + (vz - vz) == 0.0):
-                            done = j + 1  # (_finite_state)
-                            break
-                    pos[b, 0], pos[b, 1], pos[b, 2] = px, py, pz
-                    vel[b, 0], vel[b, 1], vel[b, 2] = vx, vy, vz
-                    quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = qx, qy, qz, qw
-                    Lb[b, 0], Lb[b, 1], Lb[b, 2] = l0, l1, l2
-                    Rm[b, 0, 0], Rm[b, 0, 1], Rm[b, 0, 2] = r00, r01, r02
-                    Rm[b, 1, 0], Rm[b, 1, 1], Rm[b, 1, 2] = r10, r11, r12
-                    Rm[b, 2, 0], Rm[b, 2, 1], Rm[b, 2, 2] = r20, r21, r22
-                    rec_ctl[1] = c1
+                    if sl_on:
+                        quiet[b] = 0
+                    done, finite = _free_run(b, k, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm)
+                    for j in range(done):  # (_end_step of steps without a frame)
+                        if rec_ctl[0] > stride:
+                            rec_ctl[1] -= 1
+                            if rec_ctl[1] <= 0:
+                                rec_ctl[1] = rec_ctl[0]
                     countdown -= done
-                    if done < k:
+                    if not finite:
                         bstat[b] = BLOWUP_NAN
                         return BLOWUP_NAN, it + done, nrec, countdown
                     it += k
@@ -917,6 +978,31 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                                     inv_mass, inv_inertia, params, pair_shear, pair_f, pair_mi, pair_mj, pair_q)
             else:
                 b = border[bi]
+            if lazy_ok and phase == 0 and pair_body[b] == 0:  # ---- lazy bodies (see run_ok above)
+                g = s0 + it
+                if lazy[b, 1] > g:  # in its run: nothing of it is read or written until the run ends
+                    continue
+                if lazy[b, 1] > lazy[b, 0]:  # its run ends: its steps, then this one as usual
+                    done, finite = _free_run(b, g - lazy[b, 0], dt, gravity, pos, vel, quat, Lb, mass, inertia,
+                                             force, torque, Rm)
+                    lazy[b, 0] = 0
+                    lazy[b, 1] = 0
+                    if not finite:
+                        bstat[b] = BLOWUP_NAN
+                        continue
+                elif countdown > FREE_RUN_MIN and _free_to_run(b, near_list, pair_body, was_active, imp_state, sl_on,
+                                                               asleep, quiet, force, torque, ev_n, ev_key, ev_out):
+                    k = _free_run_steps(b, min(countdown - 1, FREE_RUN_MAX), dt, gravity, pos, vel, Lb, inertia, Rm,
+                                        box_c, box_h, pl_point, pl_normal, lean_ok and curv_idx[b] < 0, reach,
+                                        sph_first, sph_off, sph_rad, skin, quat, pos_build, quat_build)
+                    if k >= FREE_RUN_MIN:  # lazy from this step for k steps (none of them has a frame)
+                        lazy[b, 0] = g
+                        lazy[b, 1] = g + k
+                        active[b] = 0
+                        bstat[b] = OK
+                        if sl_on:
+                            quiet[b] = 0
+                        continue
             if sl_on:  # ---- sleeping bodies (issue 14; see above)
                 if phase == 0:
                     if asleep[b] != 0 and sl_wake[b] != 0:
@@ -1404,8 +1490,14 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
         if own_end:
             nrec, countdown, worst = _end_step(record, t, rec_time, nrec, countdown, stride, bstat, busy, rec_ctl)
             if worst != OK:
+                if lazy_ok and not _wake_lazy(s0 + it + 1, lazy, dt, gravity, pos, vel, quat, Lb, mass, inertia,
+                                              force, torque, Rm, bstat):
+                    worst = BLOWUP_NAN
                 return worst, it + 1, nrec, countdown
         it += 1
+    if lazy_ok and not _wake_lazy(s0 + n_inner, lazy, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque,
+                                  Rm, bstat):
+        return BLOWUP_NAN, n_inner, nrec, countdown
     return OK, n_inner, nrec, countdown
 
 

@@ -276,6 +276,8 @@ def sleep_state(st, *, sleep=False, sleep_speed=0.0, sleep_steps=1, rest_speed2=
         st["busy"] = np.zeros(B, np.int8)
         st["rec_v2"] = np.zeros(B)
         st["rec_ctl"] = np.ones(2, np.int64)
+    if "lazy" not in st or st["lazy"].shape[0] != B:  # the free-flight runs' (first, end) step per body
+        st["lazy"] = np.zeros((B, 2), np.int64)
     st["sleep_on"] = bool(sleep)
     st["sleep_n"] = np.int64(max(1, int(sleep_steps)))
     st["sleep_v2"][:] = float(sleep_speed) ** 2
@@ -737,7 +739,7 @@ def advance(st, n, step0, stride, t0, dt, gravity, *, max_overlap_fraction, gap_
         (st["has_motion"], st["pl_tab"], st["pl_vel"], st["work_total"], rec["work"], st["msh_vel"],
          st["feat_surf"], st["msh_moving"], st["msh_tab"], st["msh_pose"], st["msh_c"], st["sph_xm"]),
         (st["sleep_on"], st["asleep"], st["sl_wake"], st["quiet"], st["sleep_v2"], st["sleep_n"], st["busy"],
-         st["rec_v2"], st["rec_ctl"]), st["blk"])
+         st["rec_v2"], st["rec_ctl"], st["lazy"]), st["blk"])
     if got < n_rec:
         rec = {k: (v[:got] if (k not in ("sf", "sp") or record_contacts) else v) for k, v in rec.items()}
     from .events import drain
