@@ -633,7 +633,8 @@ def _lean_clear(b, reach_pl, pos, Rm, pl_point, pl_normal, reach, sph_first, sph
     return True
 
 
-@njit(inline="always")
+# (called once a run and compiled once, not inlined; without NRT: no reference counts of the views)
+@njit(_nrt=False)
 def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box_h, pl_point, pl_normal, lean,
                     reach, sph_first, sph_off, sph_rad, skin, quat, pos_build, quat_build):
     """How many of the next ``n_max`` steps body ``b`` surely flies clear of every plane, as pass 1
@@ -703,7 +704,8 @@ def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box
     return int(min(kf, float(n_max)))
 
 
-@njit(inline="always")
+# (called once a run from four places and compiled once, not inlined; without NRT as above)
+@njit(_nrt=False)
 def _free_run(b, k, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm):
     """``k`` steps of body ``b`` in free flight, as numbers (no array between the steps): the kick,
     drift, turn and matrix of its pass 1 and the kick of its free-flight pass 3, the same helpers
@@ -761,7 +763,8 @@ def _free_to_run(b, near_list, pair_body, was_active, imp_state, sl_on, asleep, 
             and not (ev_n[b] + ev_key.shape[1] >= ev_out.shape[1] or ev_key.shape[1] < 2))
 
 
-@njit(inline="always")
+# (two call sites, compiled once; without NRT as above)
+@njit(_nrt=False)
 def _wake_lazy(upto, lazy, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm, bstat):
     """Bring every lazy body (``lazy[b]`` = (first step, end step) of its run, ``end > first``)
     to the state before step ``upto``: its run of ``upto - first`` steps (no more than it was
