@@ -2,6 +2,8 @@
 a drop gives the same results, bit for bit, as with every sub-sphere tested every step
 (``skip_far=False``, the slow reference), its frames, impacts and contact events alike.
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -158,3 +160,42 @@ def test_lazy_bodies_are_exact(kw):
     assert sum(len(i) for i in a.impacts) == sum(len(i) for i in b.impacts) >= 8
     assert (a.contact_events.rows["partner_kind"] == "body").any()  # (clump-clump contacts happen)
     _same_rows(a.contact_events.rows, b.contact_events.rows)
+
+
+def test_free_run_horizon_is_safe_and_useful():
+    """The run's bound (``engine._free_run_steps``) on a sphere falling from rest onto z = 0: never
+    more steps than the leapfrog takes to bring it within the lean margin of the plane
+    (``z_j = z_0 - g dt^2 j^2 / 2``, exact from rest, checked here by stepping), nor more than it
+    takes to move half the skin from its list build; and not much fewer (the bound doubles only
+    gravity's term: 1/sqrt(2) of the exact count)."""
+    from msm.dem import engine as E
+
+    dt, g, z0, r = 1e-4, 9.81, 0.5, 0.03
+    pos, vel, Lb = np.array([[0.0, 0.0, z0]]), np.zeros((1, 3)), np.zeros((1, 3))
+    inertia, Rm = np.full((1, 3), 1e-5), np.eye(3)[None].copy()
+    box_c, box_h = np.zeros((1, 3)), np.full((1, 3), r)
+    pl_point, pl_normal = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
+    reach, sph_first, sph_off, sph_rad = np.array([r]), np.array([0, 1]), np.zeros((1, 3)), np.array([r])
+    quat = np.array([[0.0, 0.0, 0.0, 1.0]])
+    gravity = np.array([0.0, 0.0, -g])
+
+    def horizon(lean, skin):
+        return E._free_run_steps(0, 10 ** 6, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box_h, pl_point,
+                                 pl_normal, lean, reach, sph_first, sph_off, sph_rad, skin, quat, pos.copy(),
+                                 quat.copy())
+
+    z, v, j = z0, 0.0, 0  # the leapfrog, step by step, until the sphere is within 1e-9 m of the plane
+    while z - r > 1e-9:
+        v -= 0.5 * dt * g
+        z += dt * v
+        v -= 0.5 * dt * g
+        j += 1
+    true_free = j - 1
+    assert abs(true_free - math.sqrt(2.0 * (z0 - r) / (g * dt * dt))) < 2
+    for lean in (True, False):
+        k = horizon(lean, 0.0)
+        assert true_free / math.sqrt(2.0) - 2 <= k <= true_free
+    skin = 0.004
+    true_list = math.sqrt(skin / (g * dt * dt))  # z0 - z_j = skin / 2
+    k = horizon(True, skin)
+    assert 0.5 * true_list <= k <= true_list

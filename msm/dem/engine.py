@@ -660,9 +660,11 @@ def _free_run_steps(b, n_max, dt, gravity, pos, vel, Lb, inertia, Rm, box_c, box
     a = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2) * dt * dt
     v = (math.sqrt(vel[b, 0] ** 2 + vel[b, 1] ** 2 + vel[b, 2] ** 2) + spin * rb) * dt
     px, py, pz = pos[b, 0], pos[b, 1], pos[b, 2]
-    bx = px + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
-    by = py + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
-    bz = pz + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
+    bx = by = bz = 0.0
+    if not lean:  # the box's centre (world)
+        bx = px + Rm[b, 0, 0] * box_c[b, 0] + Rm[b, 0, 1] * box_c[b, 1] + Rm[b, 0, 2] * box_c[b, 2]
+        by = py + Rm[b, 1, 0] * box_c[b, 0] + Rm[b, 1, 1] * box_c[b, 1] + Rm[b, 1, 2] * box_c[b, 2]
+        bz = pz + Rm[b, 2, 0] * box_c[b, 0] + Rm[b, 2, 1] * box_c[b, 1] + Rm[b, 2, 2] * box_c[b, 2]
     kf = float(n_max)
     for p in range(pl_point.shape[0]):
         nx, ny, nz = pl_normal[p, 0], pl_normal[p, 1], pl_normal[p, 2]
@@ -927,7 +929,9 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
     run_ok = own_end and not has_motion and not has_mesh and skip_far and not (0.0 > max_overlap_frac)
     free_ok = run_ok and not whole_step and phase0 == 0 and hi - lo == 1
     lazy_ok = run_ok and not free_ok and lazy.shape[0] == pos.shape[0]
-    lean_ok = not has_mesh and P <= min(63, mscr[0].shape[1])  # (with curv_idx < 0 and no pairs: pass 3's lean)
+    # a lean body (pass 3) whose sphere test pass 1 may run and a run may bound: with curv_idx < 0 and
+    # no pairs, and at most 63 planes (a bit mask)
+    lean_ok = not has_mesh and P <= min(63, mscr[0].shape[1])
     phase = phase0
     it = 0
     while it < n_inner:
@@ -952,10 +956,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                         quiet[b] = 0
                     done, finite = _free_run(b, k, dt, gravity, pos, vel, quat, Lb, mass, inertia, force, torque, Rm)
                     for j in range(done):  # (_end_step of steps without a frame)
-                        if rec_ctl[0] > stride:
-                            rec_ctl[1] -= 1
-                            if rec_ctl[1] <= 0:
-                                rec_ctl[1] = rec_ctl[0]
+                        _sparse_tick(rec_ctl, stride)
                     countdown -= done
                     if not finite:
                         bstat[b] = BLOWUP_NAN
@@ -1067,8 +1068,7 @@ def _body_range(b0, b1, border, phase0, whole_step, own_end, t0, s0, n_inner, co
                     # body meets every plane there), has no contact: it stays inactive.  The box of a
                     # rod turned across its fall dips below the plane long before an end sphere
                     # touches (issue 17: the clump of bench_drop.py spends half its flights so)
-                    if (act and curv_idx[b] < 0 and not has_mesh and pair_body[b] == 0
-                            and P <= min(63, mscr[0].shape[1])
+                    if (act and lean_ok and curv_idx[b] < 0 and pair_body[b] == 0
                             and _lean_clear(b, np.int64(-1), pos, Rm, pl_point, pl_normal, reach, sph_first, sph_off,
                                             sph_rad)):
                         act = False
@@ -1521,6 +1521,19 @@ def _pair_range(k0, k1, porder, law, dt, pairs, sph_body, body_mat, sph_x, sph_r
 
 
 @njit(inline="always")
+def _sparse_tick(rec_ctl, stride):
+    """One step of the adaptive recording's sparse stride (``rec_ctl``, see :func:`_end_step`): does
+    this step fall on it?"""
+    if rec_ctl[0] <= stride:
+        return True
+    rec_ctl[1] -= 1
+    if rec_ctl[1] <= 0:
+        rec_ctl[1] = rec_ctl[0]
+        return True
+    return False
+
+
+@njit(inline="always")
 def _end_step(record, t, rec_time, nrec, countdown, stride, bstat, busy, rec_ctl):
     """After a step: the recorded frame's time, the countdown to the next; the step's status.
 
@@ -1528,12 +1541,7 @@ def _end_step(record, t, rec_time, nrec, countdown, stride, bstat, busy, rec_ctl
     the steps to its next frame): a frame written at the dense ``stride`` is kept when it falls
     on the sparse stride or a body is ``busy`` (a contact in motion, :func:`_body_range`), else
     the next one overwrites it.  A sparse stride equal to ``stride`` keeps every frame."""
-    keep = True
-    if rec_ctl[0] > stride:
-        rec_ctl[1] -= 1
-        keep = rec_ctl[1] <= 0
-        if keep:
-            rec_ctl[1] = rec_ctl[0]
+    keep = _sparse_tick(rec_ctl, stride)
     if record:
         if not keep:
             for b in range(busy.shape[0]):
